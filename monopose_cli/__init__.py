@@ -1,0 +1,1 @@
+"""monopose's front end: the Typer app, configuration, artifact schema and runner."""

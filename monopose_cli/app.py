@@ -1,0 +1,176 @@
+"""The monopose command line (Typer).
+
+Each command parses its options, loads the config and calls one function of
+:mod:`monopose_cli.jobs`. Library errors (:class:`stages.errors.MonoposeError`) become
+one line on stderr and exit code 2, never a traceback.
+"""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+from typing import List, Optional
+
+import typer
+
+from .config import load_config, override
+from .errors import MonoposeError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  rich_markup_mode="markdown",
+                  help="monopose: 3D human pose in world millimetres from one calibrated "
+                       "video (Sigal & Black 2006: limb proposals, PAMPAS in 2D, a Mixture "
+                       "of Experts from 2D to 3D, tracking in 3D).")
+
+ActionOpt = typer.Option("walking", "--action", "-a", help="walking or dancing.")
+ConfigOpt = typer.Option(None, "--config", help="A config TOML (default configs/ACTION.toml).")
+MocapOpt = typer.Option(Path("build/mocap.h5"), "--mocap",
+                        help="The mocap file of `monopose data` (made if missing).")
+
+
+@app.command()
+def data(out: Path = typer.Option(Path("build/mocap.h5"), "--out", "-o",
+                                  help="The mocap file to write."),
+         clip: Optional[List[Path]] = typer.Option(None, "--clip",
+                                                   help="Extra clip files (DeepMimic JSON)."),
+         action: Optional[str] = typer.Option(None, "--action",
+                                              help="Action of the --clip files (train split).")):
+    """Import the DeepMimic mocap clips (pybullet_data) and any --clip files into
+    mocap.h5: per clip its name, action, train/test split, fps and the pose
+    vectors Y (T x 47)."""
+    from . import jobs
+    if clip and action is None:
+        raise MonoposeError("--action: give the action of the --clip files "
+                            "(walking or dancing)")
+    if action is not None:
+        load_config(action)  # validates the action name
+    clips = jobs.build_mocap(out, clip or [], action)
+    for c in clips:
+        typer.echo(f"{c.name:<28} {c.action:<8} {c.split:<5} {c.fps:5.1f} fps "
+                   f"{len(c.Y):4d} frames")
+    typer.echo(f"wrote {out} ({len(clips)} clips)")
+
+
+@app.command("train-moe")
+def train_moe(action: str = ActionOpt, config: Optional[Path] = ConfigOpt,
+              mocap: Path = MocapOpt,
+              out: Optional[Path] = typer.Option(None, "--out", "-o",
+                                                 help="Default build/models/ACTION.h5."),
+              experts: Optional[int] = typer.Option(None, "--experts",
+                                                    help="Experts of both models."),
+              lambda_theta: Optional[float] = typer.Option(None, "--lambda-theta",
+                                                           help="Ridge of p(theta|X)."),
+              lambda_gamma: Optional[float] = typer.Option(None, "--lambda-gamma",
+                                                           help="Ridge of p(Gamma|X)."),
+              views: Optional[int] = typer.Option(None, "--views",
+                                                  help="Virtual cameras per training pose."),
+              seed: Optional[int] = typer.Option(None, "--seed", help="Random seed.")):
+    """Train the Mixture of Experts p(theta|X), p(Gamma|X) of an action (§5)."""
+    from . import jobs
+    cfg = load_config(action, config)
+    cfg = override(cfg, "moe", "option", theta_experts=experts, gamma_experts=experts,
+                   theta_ridge=lambda_theta, gamma_ridge=lambda_gamma, seed=seed)
+    cfg = override(cfg, "views", "option", views_per_pose=views, seed=seed)
+    out = out or Path("build/models") / f"{cfg.action}.h5"
+    r = jobs.train_moe(cfg, mocap, out)
+    typer.echo(f"trained {r['action']} on {r['pairs']} pairs in {r['seconds']:.1f} s "
+               f"(EM iterations: theta {r['theta_iterations']}, Gamma "
+               f"{r['gamma_iterations']}); wrote {r['out']}")
+
+
+@app.command("eval-moe")
+def eval_moe(model: Path = typer.Option(Path("build/models/walking.h5"), "--model", "-m",
+                                        help="A model of train-moe."),
+             mocap: Path = MocapOpt,
+             as_json: bool = typer.Option(False, "--json", help="One JSON object on stdout."),
+             plot: Optional[Path] = typer.Option(None, "--plot",
+                                                 help="Per-frame error PNG (default next "
+                                                      "to the model).")):
+    """The 15-marker error (mm) of the MoE and two baselines (ridge, nearest
+    neighbour) on the action's test clips from ground-truth 2D, seen from a ring
+    of cameras."""
+    from . import jobs
+    plot = plot or model.with_name(model.stem + "_eval.png")
+    res = jobs.eval_moe(model, mocap, plot)
+    if as_json:
+        keep = ("mean_mm", "rel_mm", "pa_mm", "per_marker_mm")
+        out = {k: {x: res[k][x] for x in keep} for k in ("moe", "ridge", "nearest")}
+        out["moe"]["frames_per_second"] = res["moe"]["frames_per_second"]
+        out["info"] = res["info"]
+        typer.echo(json.dumps(out))
+    else:
+        typer.echo(jobs.format_eval_table(res))
+        typer.echo(f"per-frame plot: {plot}")
+
+
+@app.command("sweep-moe")
+def sweep_moe(action: str = ActionOpt, config: Optional[Path] = ConfigOpt,
+              mocap: Path = MocapOpt,
+              out: Optional[Path] = typer.Option(None, "--out", "-o",
+                                                 help="CSV (default build/sweep_ACTION.csv)."),
+              experts: Optional[str] = typer.Option(None, "--experts",
+                                                    help="Comma list, e.g. 1,2,5,10,15,20."),
+              lambdas: Optional[str] = typer.Option(None, "--lambdas",
+                                                    help="Comma list of ridge values."),
+              seeds: Optional[int] = typer.Option(None, "--seeds", help="Seeds to average."),
+              views: Optional[int] = typer.Option(None, "--views",
+                                                  help="Virtual cameras per pose.")):
+    """Fig. 5: validation error vs number of experts and lambda, averaged over
+    seeds, on a held-out *train* clip (the test clips are never used)."""
+    from . import jobs
+    cfg = load_config(action, config)
+    parse = lambda s, kind, name: None if s is None else _parse_list(s, kind, name)
+    cfg = override(cfg, "sweep", "option", experts=parse(experts, int, "--experts"),
+                   ridges=parse(lambdas, float, "--lambdas"), seeds=seeds,
+                   views_per_pose=views)
+    out = out or Path("build") / f"sweep_{cfg.action}.csv"
+    rows = jobs.sweep_moe(cfg, mocap, out, out.with_suffix(".png"))
+    typer.echo(f"{'experts':>8}{'lambda':>10}{'theta mm':>10}{'Gamma mm':>10}")
+    for r in rows:
+        typer.echo(f"{r['experts']:8d}{r['ridge']:10g}{r['theta_mm']:10.1f}"
+                   f"{r['gamma_mm']:10.1f}")
+    bt = min(rows, key=lambda r: r["theta_mm"])
+    bg = min(rows, key=lambda r: r["gamma_mm"])
+    typer.echo(f"best theta: M={bt['experts']} lambda={bt['ridge']:g}; best Gamma: "
+               f"M={bg['experts']} lambda={bg['ridge']:g} (validation clip "
+               f"{rows[0]['validation_clip']})")
+    typer.echo(f"wrote {out} and {out.with_suffix('.png')}")
+
+
+def _parse_list(text: str, kind, name: str) -> tuple:
+    try:
+        return tuple(kind(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise MonoposeError(f"{name}: expected a comma-separated list, got '{text}'") from None
+
+
+@app.command("predict-moe")
+def predict_moe(input: Path = typer.Argument(..., help="HDF5 with 2D states 'X' (T x 10 x 5), "
+                                             "e.g. a truth.h5."),
+                model: Path = typer.Option(..., "--model", "-m", help="A train-moe model."),
+                camera: Path = typer.Option(..., "--camera", "-c", help="camera.json."),
+                out: Path = typer.Option(Path("moe.h5"), "--out", "-o"),
+                samples: int = typer.Option(100, "--samples", min=1,
+                                            help="Samples of p(Y|X) per frame."),
+                seed: int = typer.Option(0, "--seed")):
+    """Map a file of 2D poses to 3D: the expected pose E[Y|X] and samples of p(Y|X)."""
+    from . import jobs
+    r = jobs.predict_moe(input, model, camera, out, samples, seed)
+    typer.echo(f"wrote {r['out']}: {r['frames']} frames, {r['samples']} samples each")
+
+
+def main() -> None:
+    """Entry point: run the app, turning library errors into one line and exit 2."""
+    try:
+        app(standalone_mode=False)
+    except MonoposeError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        sys.exit(2)
+    except Exception as exc:  # click's own usage errors
+        import click
+        if isinstance(exc, click.exceptions.ClickException):
+            exc.show()
+            sys.exit(exc.exit_code)
+        if isinstance(exc, click.exceptions.Abort):
+            sys.exit(1)
+        raise

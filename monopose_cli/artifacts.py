@@ -1,0 +1,142 @@
+"""The one HDF5 schema of monopose: every file it writes and reads.
+
+Each artifact carries ``schema_version``, ``stage``, ``config`` (JSON),
+``inputs_hash`` and ``config_hash`` attributes (FORMATS.md). Files are written to a
+temporary name in the same folder and renamed into place when complete, so a
+half-written file is never taken for a finished one.
+"""
+from __future__ import annotations
+
+import contextlib
+import hashlib
+import json
+import os
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from stages.errors import InputError
+from stages.lift3d import PosePredictor
+from stages.mocap import Clip
+from stages.moe import MixtureOfExperts
+
+SCHEMA_VERSION = 1
+
+
+@contextlib.contextmanager
+def atomic_h5(path: Path | str):
+    """Open ``path`` for writing through a temporary file, renamed on success."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    try:
+        with h5py.File(tmp, "w") as f:
+            yield f
+        os.replace(tmp, path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
+
+
+def stamp(f: h5py.File, stage: str, config: dict, inputs_hash: str) -> None:
+    """The FORMATS.md attributes of an artifact."""
+    text = json.dumps(config, sort_keys=True)
+    f.attrs["schema_version"] = SCHEMA_VERSION
+    f.attrs["stage"] = stage
+    f.attrs["config"] = text
+    f.attrs["config_hash"] = hashlib.sha256(text.encode()).hexdigest()[:16]
+    f.attrs["inputs_hash"] = inputs_hash
+
+
+def file_hash(*paths: Path | str) -> str:
+    """A content hash of input files (what a stage's results depend on)."""
+    h = hashlib.sha256()
+    for p in paths:
+        with open(p, "rb") as fh:
+            for chunk in iter(lambda: fh.read(1 << 20), b""):
+                h.update(chunk)
+    return h.hexdigest()[:16]
+
+
+def open_artifact(path: Path | str, stage: str) -> h5py.File:
+    """Open an artifact for reading, checking that it is one of ``stage``'s."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: file not found")
+    try:
+        f = h5py.File(path, "r")
+    except OSError:
+        raise InputError(f"{path}: not an HDF5 file (truncated or of another kind)") from None
+    got = f.attrs.get("stage")
+    if got != stage:
+        f.close()
+        raise InputError(f"{path}: not a '{stage}' file (stage attribute: {got!r})")
+    version = f.attrs.get("schema_version")
+    if version != SCHEMA_VERSION:
+        f.close()
+        raise InputError(f"{path}: schema version {version!r}, this monopose reads "
+                         f"{SCHEMA_VERSION}")
+    return f
+
+
+# --------------------------------------------------------------------- mocap
+def write_mocap(path: Path | str, clips: list[Clip], config: dict) -> None:
+    """``mocap.h5``: one group per clip with its pose vectors Y (T, 47)."""
+    with atomic_h5(path) as f:
+        stamp(f, "data", config, hashlib.sha256(
+            "".join(c.name + str(c.Y.tobytes()[:64]) for c in clips).encode()).hexdigest()[:16])
+        g = f.create_group("clips")
+        for i, c in enumerate(clips):
+            d = g.create_dataset(f"{i:03d}", data=c.Y.astype(np.float64))
+            d.attrs.update(name=c.name, action=c.action, split=c.split, fps=c.fps,
+                           source=c.source)
+            d.attrs["layout"] = "Xi(3) Gamma(4, wxyz) theta(10x4: " \
+                                "chest neck right_hip right_knee right_shoulder right_elbow " \
+                                "left_hip left_knee left_shoulder left_elbow)"
+
+
+def read_mocap(path: Path | str) -> list[Clip]:
+    with open_artifact(path, "data") as f:
+        return [Clip(name=d.attrs["name"], action=d.attrs["action"], split=d.attrs["split"],
+                     fps=float(d.attrs["fps"]), Y=d[()], source=d.attrs["source"])
+                for d in (f["clips"][k] for k in sorted(f["clips"]))]
+
+
+# -------------------------------------------------------------------- models
+def _write_moe(g: h5py.Group, model: MixtureOfExperts) -> None:
+    params, arrays = model.get_state()
+    g.attrs["params"] = json.dumps(params)
+    for name, arr in arrays.items():
+        g.create_dataset(name, data=arr)
+
+
+def _read_moe(g: h5py.Group) -> MixtureOfExperts:
+    return MixtureOfExperts.from_state(json.loads(g.attrs["params"]),
+                                       {k: g[k][()] for k in g})
+
+
+def save_predictor(path: Path | str, predictor: PosePredictor, config: dict,
+                   inputs_hash: str, extra: dict | None = None) -> None:
+    """``models/ACTION.h5``: both MoEs, the feature options and the config."""
+    with atomic_h5(path) as f:
+        stamp(f, "train-moe", config, inputs_hash)
+        f.attrs["kind"] = "pose-predictor"
+        f.attrs["part_scale"] = bool(predictor.part_scale)
+        for k, v in (extra or {}).items():
+            f.attrs[k] = v
+        _write_moe(f.create_group("theta"), predictor.theta_model)
+        _write_moe(f.create_group("gamma"), predictor.gamma_model)
+
+
+def load_predictor(path: Path | str) -> tuple[PosePredictor, dict]:
+    """The predictor and its config; refuses files of another kind or version."""
+    with open_artifact(path, "train-moe") as f:
+        if f.attrs.get("kind") != "pose-predictor" or "theta" not in f or "gamma" not in f:
+            raise InputError(f"{path}: not a monopose MoE model")
+        try:
+            pred = PosePredictor(_read_moe(f["theta"]), _read_moe(f["gamma"]),
+                                 bool(f.attrs["part_scale"]))
+        except (KeyError, ValueError, TypeError) as exc:
+            raise InputError(f"{path}: damaged MoE model ({exc})") from None
+        return pred, json.loads(f.attrs["config"])

@@ -1,0 +1,70 @@
+"""The 2D body state X = {X_1..X_10}, X_i in R^5 (paper §3).
+
+Each part is a trapezoid in the image, the projection of its tapered cylinder::
+
+    X_i = (u, v, phi, s, f)
+
+- (u, v): pixel position of the midpoint of the projected axis,
+- phi: image rotation of the axis, proximal to distal, atan2(dv, du) in radians,
+- s: scale, pixels per metre at the part's depth (fy / z of its centre),
+- f: foreshortening, projected axis length / (s * nominal length), in [0, ~1].
+
+From X and the nominal part lengths the projected axis endpoints are recovered,
+which is how every later stage (MoE features, depth) reads X.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .camera import Camera
+from .skeleton import PART_LENGTHS, forward_kinematics, part_endpoints
+
+STATE_DIM = 5
+U, V, PHI, SCALE, FORESHORTENING = range(5)
+
+
+def states_from_endpoints(endpoints: np.ndarray, scales: np.ndarray,
+                          lengths: np.ndarray = PART_LENGTHS) -> np.ndarray:
+    """Part states from projected axis endpoints.
+
+    Parameters
+    ----------
+    endpoints : ndarray of shape (..., P, 2, 2)
+        Proximal and distal pixel positions of each part's axis.
+    scales : ndarray of shape (..., P)
+        Pixels per metre at each part's depth.
+    lengths : ndarray of shape (P,)
+        Nominal 3D part lengths in metres.
+
+    Returns
+    -------
+    ndarray of shape (..., P, 5)
+    """
+    a, b = endpoints[..., 0, :], endpoints[..., 1, :]
+    d = b - a
+    X = np.empty(endpoints.shape[:-2] + (STATE_DIM,))
+    X[..., :2] = 0.5 * (a + b)
+    X[..., PHI] = np.arctan2(d[..., 1], d[..., 0])
+    X[..., SCALE] = scales
+    X[..., FORESHORTENING] = np.linalg.norm(d, axis=-1) / (scales * lengths)
+    return X
+
+
+def endpoints_from_states(X: np.ndarray, lengths: np.ndarray = PART_LENGTHS) -> np.ndarray:
+    """Projected axis endpoints (..., P, 2, 2) of part states X (..., P, 5)."""
+    half = 0.5 * X[..., SCALE] * X[..., FORESHORTENING] * lengths
+    d = np.stack([np.cos(X[..., PHI]), np.sin(X[..., PHI])], axis=-1) * half[..., None]
+    c = X[..., :2]
+    return np.stack([c - d, c + d], axis=-2)
+
+
+def states_from_pose(Y: np.ndarray, camera: Camera) -> np.ndarray:
+    """The true 2D state X (N, 10, 5) of poses Y (N, 47) seen by ``camera``.
+
+    The axis endpoints are projected with the camera (distortion included); the
+    scale is fy over the depth of the 3D axis midpoint.
+    """
+    ends3d = part_endpoints(forward_kinematics(Y).points)            # (N, P, 2, 3)
+    ends2d = camera.project(ends3d)
+    z = camera.to_camera(ends3d.mean(axis=-2))[..., 2]
+    return states_from_endpoints(ends2d, camera.K[1, 1] / z)
