@@ -94,7 +94,8 @@ def eval_moe(model: Path = typer.Option(Path("build/models/walking.h5"), "--mode
     res = jobs.eval_moe(model, mocap, plot)
     if as_json:
         keep = ("mean_mm", "rel_mm", "pa_mm", "per_marker_mm")
-        out = {k: {x: res[k][x] for x in keep} for k in ("moe", "ridge", "nearest")}
+        out = {k: {x: res[k][x] for x in keep}
+               for k in ("moe", "ridge", "nearest", "moe_refined")}
         out["moe"]["frames_per_second"] = res["moe"]["frames_per_second"]
         out["info"] = res["info"]
         typer.echo(json.dumps(out))

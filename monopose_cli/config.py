@@ -57,7 +57,8 @@ class SweepConfig:
     ridges: tuple = (0.01, 0.1, 1.0, 10.0, 100.0)
     seeds: int = 4
     validation_clip: str = ""
-    views_per_pose: int = 24
+    views_per_pose: int = 12
+    max_iter: int = 30
 
 
 @dataclass(frozen=True)
@@ -154,6 +155,7 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (all(r >= 0 for r in cfg.sweep.ridges), "sweep.ridges", "must all be >= 0"),
         (cfg.sweep.seeds >= 1, "sweep.seeds", "must be >= 1"),
         (cfg.sweep.views_per_pose >= 1, "sweep.views_per_pose", "must be >= 1"),
+        (cfg.sweep.max_iter >= 1, "sweep.max_iter", "must be >= 1"),
     ]
     for ok, key, msg in checks:
         if not ok:

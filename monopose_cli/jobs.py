@@ -112,7 +112,8 @@ def eval_moe(model_path: Path, mocap_path: Path, plot: Path | None) -> dict:
         ridge = lift3d.fit_predictor(pairs, 1, m.theta_ridge, 1, m.gamma_ridge, m.max_iter,
                                      m.seed, m.part_scale)
     predictors = {"moe": predictor, "ridge": ridge,
-                  "nearest": lift_eval.NearestNeighbour(pairs, m.part_scale)}
+                  "nearest": lift_eval.NearestNeighbour(pairs, m.part_scale),
+                  "moe_refined": lift_eval.Refined(predictor)}
     cameras = _eval_cameras(cfg, test)
     results = lift_eval.evaluate_predictors(predictors, [(c.name, c.Y) for c in test], cameras)
     n_frames = sum(len(c.Y) for c in test) * cfg.eval.azimuths
@@ -121,7 +122,8 @@ def eval_moe(model_path: Path, mocap_path: Path, plot: Path | None) -> dict:
     results["info"] = {"action": cfg.action, "test_clips": [c.name for c in test],
                        "views": cfg.eval.azimuths, "frames": n_frames, "model": str(model_path)}
     if plot is not None:
-        plots.per_frame_errors({k: results[k] for k in ("moe", "ridge", "nearest")}, plot,
+        plots.per_frame_errors({k: results[k] for k in ("moe", "ridge", "nearest",
+                                                        "moe_refined")}, plot,
                                f"{cfg.action}: 2D ground truth -> 3D, test clips "
                                f"{', '.join(c.name for c in test)}, {cfg.eval.azimuths} views")
     return results
@@ -139,15 +141,18 @@ def _config_from_dict(d: dict) -> ActionConfig:
 
 def format_eval_table(results: dict) -> str:
     """The eval-moe results as a text table."""
-    lines = [f"eval-moe {results['info']['action']}: {results['info']['frames']} frames "
+    lines = ["moe: E[Y|X] of the Mixture of Experts; ridge: one expert (M = 1); nearest: "
+             "nearest training pair; moe_refined: E[Y|X] then fitted to the 2D part endpoints",
+             f"eval-moe {results['info']['action']}: {results['info']['frames']} frames "
              f"({', '.join(results['info']['test_clips'])} x {results['info']['views']} views)",
              f"{'method':<10}{'abs mm':>9}{'rel mm':>9}{'PA mm':>9}"]
-    for k in ("moe", "ridge", "nearest"):
+    for k in ("moe", "ridge", "nearest", "moe_refined"):
         r = results[k]
         lines.append(f"{k:<10}{r['mean_mm']:9.1f}{r['rel_mm']:9.1f}{r['pa_mm']:9.1f}")
     lines.append("per marker (moe, absolute mm): " + ", ".join(
         f"{n} {v:.0f}" for n, v in results["moe"]["per_marker_mm"].items()))
-    lines.append(f"prediction speed: {results['moe']['frames_per_second']:.0f} frames/s")
+    lines.append(f"prediction speed (E[Y|X]): {results['moe']['frames_per_second']:.0f} "
+                 "frames/s")
     return "\n".join(lines)
 
 
@@ -180,9 +185,9 @@ def sweep_moe(cfg: ActionConfig, mocap_path: Path, out_csv: Path, plot: Path) ->
                 t0 = time.perf_counter()
                 with warnings.catch_warnings():
                     warnings.simplefilter("ignore")
-                    th = MixtureOfExperts(M, lam, cfg.moe.max_iter, random_state=seed).fit(
+                    th = MixtureOfExperts(M, lam, cfg.sweep.max_iter, random_state=seed).fit(
                         pairs.features, pairs.theta)
-                    ga = MixtureOfExperts(M, lam, cfg.moe.max_iter, random_state=seed).fit(
+                    ga = MixtureOfExperts(M, lam, cfg.sweep.max_iter, random_state=seed).fit(
                         pairs.features, pairs.gamma)
                 et, eg = lift_eval.component_errors(th, ga, val.Y, cams, cfg.moe.part_scale)
                 rows.append({"seed": seed, "experts": M, "ridge": lam, "theta_mm": et,

@@ -262,6 +262,14 @@ class PosePredictor:
         gamma = expected_quaternions(self.gamma_model, feats, 1)
         return self.to_world(theta, gamma, R_v, ends_v, camera)
 
+    def predict_refined(self, X: np.ndarray, camera: Camera, sigma_px: float = 2.0,
+                        n_iter: int = 15) -> np.ndarray:
+        """E[Y | X] refined against the 2D part endpoints of X (see :mod:`stages.fit2d`),
+        shape (N, 47)."""
+        from .fit2d import refine_to_2d
+        return refine_to_2d(self.predict(X, camera), endpoints_from_states(X), camera,
+                            sigma_px=sigma_px, n_iter=n_iter)
+
     def sample(self, X: np.ndarray, camera: Camera, n_samples: int,
                rng: np.random.Generator) -> np.ndarray:
         """Samples Y ~ p(Y | X) in the world, shape (N, n_samples, 47)."""

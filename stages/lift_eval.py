@@ -41,6 +41,17 @@ class NearestNeighbour:
                                camera)
 
 
+@dataclass
+class Refined:
+    """A predictor's expected pose, then fitted to the 2D part endpoints."""
+
+    predictor: PosePredictor
+    sigma_px: float = 2.0
+
+    def predict(self, X: np.ndarray, camera: Camera) -> np.ndarray:
+        return self.predictor.predict_refined(X, camera, self.sigma_px)
+
+
 def ring_cameras(poses: np.ndarray, azimuths: int, elevation_deg: float, distance_m: float,
                  focal: float, width: int, height: int) -> list[Camera]:
     """Fixed cameras evenly around a clip, looking at its mean pelvis position."""

@@ -1,0 +1,133 @@
+"""Refining 3D proposals against the 2D body: a Levenberg-Marquardt fit of the
+pose Y to the 2D part endpoints, with the MoE's estimate as a Gaussian prior.
+
+With known limb lengths, the 2D projection fixes each limb's 3D direction up to
+the sign of its depth (Taylor 2000, the paper's ref. [26]); the MoE supplies that
+sign and the unobservable twists, the 2D evidence the rest:
+
+    E(delta) = sum_j || pi(P_j(Y0 (+) delta)) - x_j ||^2 / sigma_px^2
+             + || delta / sigma_prior ||^2
+
+where Y0 (+) delta turns each joint quaternion by a rotation vector in its local
+frame (1-DOF knees and elbows only about z) and moves the root. Every frame is
+solved at once: the Jacobian by forward differences over a batch of poses, the
+normal equations as a batch of small linear systems.
+"""
+from __future__ import annotations
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from .body import quaternion as quat
+from .body.camera import Camera
+from .body.skeleton import GAMMA, JOINTS, PART_POINT_INDEX, XI, forward_kinematics, theta_slice
+
+HINGES = ("right_knee", "right_elbow", "left_knee", "left_elbow")
+# (slice of Y, number of tangent dimensions) for each block of delta
+_BLOCKS = [("xi", XI, 3), ("gamma", GAMMA, 3)] + [
+    (j, theta_slice(j), 1 if j in HINGES else 3) for j in JOINTS]
+N_DOF = sum(b[2] for b in _BLOCKS)      # 28
+N_POINTS = 16                           # the 15 markers and the head top
+
+
+def apply_delta(Y0: np.ndarray, delta: np.ndarray) -> np.ndarray:
+    """Y0 (+) delta: poses (N, 47) moved by tangent vectors (N, 28)."""
+    Y = Y0.copy()
+    col = 0
+    for name, sl, n in _BLOCKS:
+        d = delta[:, col:col + n]
+        col += n
+        if name == "xi":
+            Y[:, sl] = Y0[:, sl] + d
+            continue
+        rv = d if n == 3 else np.concatenate([np.zeros((len(d), 2)), d], axis=1)
+        dq = quat.from_rotation(Rotation.from_rotvec(rv))
+        Y[:, sl] = quat.multiply(Y0[:, sl], dq)
+    return Y
+
+
+def observed_points(ends: np.ndarray) -> np.ndarray:
+    """The 16 body points' 2D positions (N, 16, 2) from part endpoints (N, 10, 2, 2).
+
+    Points shared by two parts (thorax, elbows, knees) are averaged; NaN parts are
+    ignored.
+    """
+    N = ends.shape[0]
+    total = np.zeros((N, N_POINTS, 2))
+    count = np.zeros((N, N_POINTS, 1))
+    flat_idx = PART_POINT_INDEX.reshape(-1)
+    flat = ends.reshape(N, -1, 2)
+    ok = np.all(np.isfinite(flat), axis=-1, keepdims=True)
+    np.add.at(total, (slice(None), flat_idx), np.where(ok, flat, 0.0))
+    np.add.at(count, (slice(None), flat_idx), ok.astype(float))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        return np.where(count > 0, total / count, np.nan)
+
+
+def _residuals(Y0, delta, camera, obs, sigma_px, sigma_prior):
+    Y = apply_delta(Y0, delta)
+    pts = forward_kinematics(Y).points                          # (N, 16, 3)
+    r2d = (camera.project(pts) - obs) / sigma_px
+    r2d = np.nan_to_num(r2d, nan=0.0).reshape(len(Y), -1)
+    return np.concatenate([r2d, delta / sigma_prior], axis=1)
+
+
+def prior_sigmas(sigma_xi: float = 0.3, sigma_rot: float = 0.35) -> np.ndarray:
+    """Prior standard deviations (28,): metres for the root, radians for rotations."""
+    return np.concatenate([np.full(n, sigma_xi if name == "xi" else sigma_rot)
+                           for name, _, n in _BLOCKS])
+
+
+def refine_to_2d(Y0: np.ndarray, ends: np.ndarray, camera: Camera, sigma_px: float = 2.0,
+                 sigma_prior: np.ndarray | None = None, n_iter: int = 15,
+                 eps: float = 1e-5) -> np.ndarray:
+    """Fit poses to observed 2D part endpoints, starting from and pulled toward Y0.
+
+    Parameters
+    ----------
+    Y0 : ndarray of shape (N, 47)
+        Initial poses and prior means (the MoE's estimate), world frame.
+    ends : ndarray of shape (N, 10, 2, 2)
+        Observed part axis endpoints in ``camera``'s pixels (NaN where unknown).
+    sigma_px : float
+        Standard deviation of the 2D endpoints, pixels.
+    sigma_prior : ndarray of shape (28,), default :func:`prior_sigmas`
+    n_iter : int
+        Levenberg-Marquardt iterations.
+
+    Returns
+    -------
+    ndarray of shape (N, 47)
+    """
+    Y0 = np.asarray(Y0, float)
+    sigma_prior = prior_sigmas() if sigma_prior is None else sigma_prior
+    obs = observed_points(ends)
+    N = len(Y0)
+    delta = np.zeros((N, N_DOF))
+    mu = np.full(N, 1e-2)
+    res = lambda d: _residuals(Y0, d, camera, obs, sigma_px, sigma_prior)
+    r = res(delta)
+    cost = np.sum(r * r, axis=1)
+    for _ in range(n_iter):
+        # forward-difference Jacobian of all frames in one batch of N * 28 poses
+        steps = np.repeat(delta[:, None], N_DOF, axis=1) + eps * np.eye(N_DOF)[None]
+        Yb = np.repeat(Y0, N_DOF, axis=0)
+        rb = _residuals(Yb, steps.reshape(-1, N_DOF), camera,
+                        np.repeat(obs, N_DOF, axis=0), sigma_px, sigma_prior)
+        J = (rb.reshape(N, N_DOF, -1) - r[:, None]) / eps        # (N, 28, R)
+        JtJ = np.einsum("nir,njr->nij", J, J)
+        Jtr = np.einsum("nir,nr->ni", J, r)
+        damp = mu[:, None, None] * (np.eye(N_DOF) * np.diagonal(JtJ, axis1=1, axis2=2)[:, None]
+                                    + 1e-9 * np.eye(N_DOF))
+        step = -np.linalg.solve(JtJ + damp, Jtr[..., None])[..., 0]
+        cand = delta + step
+        r_new = res(cand)
+        cost_new = np.sum(r_new * r_new, axis=1)
+        better = cost_new < cost
+        delta = np.where(better[:, None], cand, delta)
+        r = np.where(better[:, None], r_new, r)
+        cost = np.where(better, cost_new, cost)
+        mu = np.where(better, mu * 0.3, mu * 10.0)
+    Y = apply_delta(Y0, delta)
+    Y[:, 3:] = quat.align_signs(Y[:, 3:].reshape(N, 11, 4)).reshape(N, 44)
+    return Y
