@@ -160,6 +160,8 @@ def predict_moe(input: Path = typer.Argument(..., help="HDF5 with 2D states 'X' 
     typer.echo(f"wrote {r['out']}: {r['frames']} frames, {r['samples']} samples each")
 
 
+from . import render_cmd  # noqa: E402
+render_cmd.register(app)
 def main() -> None:
     """Entry point: run the app, turning library errors into one line and exit 2."""
     try:
