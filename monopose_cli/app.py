@@ -158,6 +158,10 @@ def predict_moe(input: Path = typer.Argument(..., help="HDF5 with 2D states 'X' 
     from . import jobs
     r = jobs.predict_moe(input, model, camera, out, samples, seed)
     typer.echo(f"wrote {r['out']}: {r['frames']} frames, {r['samples']} samples each")
+    if "truth" in r:
+        t = r["truth"]
+        typer.echo(f"E[Y|X] against the file's true markers: {t['mean_mm']:.1f} mm absolute, "
+                   f"{t['rel_mm']:.1f} mm pelvis-relative, {t['pa_mm']:.1f} mm Procrustes")
 
 
 from . import render_cmd  # noqa: E402

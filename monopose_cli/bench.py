@@ -32,8 +32,12 @@ def bench_moe(action: str) -> dict:
 def main() -> None:
     t0 = time.perf_counter()
     jobs.build_mocap(MOCAP)
+    from .render_job import render_speed
     out = {"machine": {"python": platform.python_version(), "cpus": _cpus()},
+           "render": render_speed(),
            "moe": {a: bench_moe(a) for a in ("walking", "dancing")}}
+    print(f"render: {out['render']['render_and_encode_fps']:.0f} frames/s at "
+          f"{out['render']['width']}x{out['render']['height']} (with MJPG encoding)")
     out["seconds"] = time.perf_counter() - t0
     Path("bench.json").write_text(json.dumps(out, indent=1))
     print(json.dumps(out, indent=1))

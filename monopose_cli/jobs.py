@@ -252,4 +252,16 @@ def predict_moe(input_path: Path, model_path: Path, camera_path: Path, out: Path
         d.attrs["names"] = json.dumps(list(MARKER_NAMES))
         d.attrs["units"] = "mm"
         f.create_dataset("done", data=np.ones(len(X), bool))
-    return {"frames": len(X), "samples": n_samples, "out": str(out)}
+    result = {"frames": len(X), "samples": n_samples, "out": str(out)}
+    truth = read_truth_markers(input_path)
+    if truth is not None and truth.shape == markers.shape:
+        from stages.evaluate import error_summary
+        result["truth"] = error_summary(markers, truth)
+    return result
+
+
+def read_truth_markers(path: Path) -> np.ndarray | None:
+    """The ``markers`` (T, 15, 3) mm of a truth file, if the file has them."""
+    import h5py
+    with h5py.File(path, "r") as f:
+        return f["markers"][()].astype(float) if "markers" in f else None
