@@ -1,0 +1,173 @@
+"""The one non-parametric belief propagation engine: PAMPAS (Isard 2003), as used
+by the paper for the 2D loose-limbed body (§4.3) and for tracking in 3D (§6).
+
+Beliefs are weighted particle sets. The message from node i to node j is a kernel
+density: every particle X_i^n of i's belief, re-weighted to leave out what j told
+i, is pushed through the conditional psi_ij(X_j | X_i), itself a mixture (for the
+body, a mixture of Gaussians over relative part states), so that
+
+    m_ij(X_j) = sum_n w_n^(i\\j) psi_ij(X_j | X_i^n),
+    w_n^(i\\j) ∝ w_n^i / m_ji(X_i^n).
+
+The belief of node i, b_i(X_i) ∝ phi_i(X_i) prod_k m_ki(X_i), is sampled by
+stratified importance sampling: equal shares of candidates come from the node's
+proposal distribution and from each incoming message, and each candidate is
+weighted by b_i / q with q the equal mixture of those sources.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable, Protocol, Sequence
+
+import numpy as np
+from scipy.special import logsumexp
+
+
+class Conditional(Protocol):
+    """A directed edge potential psi(X_to | X_from)."""
+
+    def log_density(self, x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
+        """log psi(x_to[m] | x_from[n]) for all pairs, shape (n, m)."""
+
+    def sample(self, x_from: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        """One draw x_to ~ psi(. | x_from[k]) per row, shape (k, D)."""
+
+
+@dataclass
+class Particles:
+    """A weighted particle set: ``x`` (n, D), normalised ``log_w`` (n,).
+
+    ``incoming`` maps each neighbour k to log m_kj at these particles, the message
+    values that were multiplied into this belief (divided out again when this node
+    sends to k).
+    """
+
+    x: np.ndarray
+    log_w: np.ndarray
+    incoming: dict = field(default_factory=dict)
+
+    @property
+    def weights(self) -> np.ndarray:
+        return np.exp(self.log_w)
+
+    def best(self) -> np.ndarray:
+        """The most probable particle (D,)."""
+        return self.x[int(np.argmax(self.log_w))]
+
+
+def normalise_log(log_w: np.ndarray) -> np.ndarray:
+    return log_w - logsumexp(log_w)
+
+
+@dataclass
+class Proposal:
+    """A node's bottom-up proposal distribution: a kernel density around ``states``
+    with per-dimension bandwidth; ``log_w`` weights its components."""
+
+    states: np.ndarray
+    log_w: np.ndarray
+    bandwidth: np.ndarray
+
+    def sample(self, n: int, rng: np.random.Generator) -> np.ndarray:
+        k = rng.choice(len(self.states), size=n, p=np.exp(normalise_log(self.log_w)))
+        return self.states[k] + rng.standard_normal((n, self.states.shape[1])) * self.bandwidth
+
+    def log_density(self, x: np.ndarray) -> np.ndarray:
+        z = (x[:, None, :] - self.states[None]) / self.bandwidth
+        log_k = -0.5 * np.sum(z * z, axis=-1) - np.sum(np.log(self.bandwidth)) \
+            - 0.5 * x.shape[1] * np.log(2 * np.pi)
+        return logsumexp(log_k + normalise_log(self.log_w)[None], axis=1)
+
+
+@dataclass
+class Graph:
+    """Nodes 0..P-1 and directed conditionals: ``edges[(i, j)]`` is psi(X_j | X_i).
+
+    Every undirected edge appears in both directions.
+    """
+
+    n_nodes: int
+    edges: dict
+
+    def neighbours(self, j: int) -> list[int]:
+        return sorted(i for (i, k) in self.edges if k == j)
+
+
+@dataclass
+class PampasResult:
+    beliefs: list
+    iterations: int
+    log_evidence: np.ndarray = field(default=None)
+
+
+def message_log_density(graph: Graph, beliefs: list, i: int, j: int, x: np.ndarray,
+                        back: np.ndarray | None) -> np.ndarray:
+    """log m_ij(x) at points x (m, D) of node j, from the belief of node i.
+
+    ``back`` is log m_ji at i's particles (to divide out), or None.
+    """
+    b = beliefs[i]
+    log_w = b.log_w if back is None else normalise_log(b.log_w - back)
+    lp = graph.edges[(i, j)].log_density(b.x, x)                     # (n, m)
+    return logsumexp(lp + log_w[:, None], axis=0)
+
+
+def sample_message(graph: Graph, beliefs: list, i: int, j: int, back: np.ndarray | None,
+                   n: int, rng: np.random.Generator) -> np.ndarray:
+    """n draws from the kernel density m_ij."""
+    b = beliefs[i]
+    log_w = b.log_w if back is None else normalise_log(b.log_w - back)
+    k = rng.choice(len(b.x), size=n, p=np.exp(log_w))
+    return graph.edges[(i, j)].sample(b.x[k], rng)
+
+
+def pampas(graph: Graph, proposals: Sequence[Proposal],
+           log_likelihood: Callable[[int, np.ndarray, list], np.ndarray],
+           n_particles: int = 100, n_iter: int = 5,
+           rng: np.random.Generator | None = None) -> PampasResult:
+    """Particle message passing on a (loopy) graph.
+
+    Parameters
+    ----------
+    graph : the nodes and directed conditionals
+    proposals : one :class:`Proposal` per node
+    log_likelihood : f(node, X (n, D), beliefs) -> log phi(I | X) (n,); it may read
+        the current beliefs of other nodes (occlusion reasoning)
+    n_particles : particles per belief
+    n_iter : message-passing iterations (all nodes updated once per iteration)
+
+    Returns
+    -------
+    PampasResult with the final beliefs (list of :class:`Particles`).
+    """
+    rng = rng or np.random.default_rng(0)
+    P = graph.n_nodes
+    # iteration 0: beliefs are the likelihood-weighted proposals
+    beliefs = []
+    for j in range(P):
+        x = proposals[j].sample(n_particles, rng)
+        lw = log_likelihood(j, x, None) - proposals[j].log_density(x)
+        beliefs.append(Particles(x, normalise_log(lw)))
+    for _ in range(n_iter):
+        new = []
+        for j in range(P):
+            nbrs = graph.neighbours(j)
+            sources = 1 + len(nbrs)
+            counts = np.full(sources, n_particles // sources)
+            counts[: n_particles - counts.sum()] += 1
+            cand = [proposals[j].sample(counts[0], rng)]
+            # m_ij leaves out what j told i: divide b_i by the m_ji it was built with
+            backs = {i: beliefs[i].incoming.get(j) for i in nbrs}
+            for c, i in zip(counts[1:], nbrs):
+                cand.append(sample_message(graph, beliefs, i, j, backs[i], c, rng))
+            x = np.concatenate(cand)
+            log_msgs = np.stack([message_log_density(graph, beliefs, i, j, x, backs[i])
+                                 for i in nbrs]) if nbrs else np.zeros((0, len(x)))
+            # q: equal mixture of the proposal and the incoming messages (stratified)
+            log_q = logsumexp(np.vstack([proposals[j].log_density(x)[None], log_msgs]),
+                              axis=0) - np.log(sources)
+            log_target = log_likelihood(j, x, beliefs) + log_msgs.sum(axis=0)
+            new.append(Particles(x, normalise_log(log_target - log_q),
+                                 {i: log_msgs[k] for k, i in enumerate(nbrs)}))
+        beliefs = new
+    return PampasResult(beliefs=beliefs, iterations=n_iter)
