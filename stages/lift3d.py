@@ -122,14 +122,34 @@ class TrainingPairs:
     gamma: np.ndarray
 
 
-def training_pairs(poses: np.ndarray, views: ViewSampling,
-                   part_scale: bool = False) -> TrainingPairs:
-    """Every training pose seen from many virtual cameras, plus mirrored copies.
+@dataclass
+class VirtualViews:
+    """Training poses seen from virtual cameras looking at the pelvis.
 
-    Parameters
+    Attributes
     ----------
     poses : ndarray of shape (T, 47)
+        The poses (mirrored copies appended when asked).
+    R : ndarray of shape (T, V, 3, 3)
+        World-to-camera rotations.
+    eye : ndarray of shape (T, V, 3)
+        Camera centres, world.
+    ends : ndarray of shape (T, V, 10, 2, 2)
+        Part axis endpoints in normalised image coordinates (focal 1).
+    depths : ndarray of shape (T, V, 10)
+        Camera depth of each part's axis midpoint (metres); scales are 1 / depths.
     """
+
+    poses: np.ndarray
+    R: np.ndarray
+    eye: np.ndarray
+    ends: np.ndarray
+    depths: np.ndarray
+
+
+def virtual_views(poses: np.ndarray, views: ViewSampling) -> VirtualViews:
+    """Every pose seen from ``views.views_per_pose`` cameras at random azimuths (all
+    around the body), elevations and distances, plus mirrored copies."""
     poses = np.asarray(poses, float)
     if views.mirror:
         poses = np.concatenate([poses, mirror_pose(poses)])
@@ -145,16 +165,29 @@ def training_pairs(poses: np.ndarray, views: ViewSampling,
     R = look_at_rotation(pelvis - eye, np.array([0.0, 1.0, 0.0])) # (T, V, 3, 3)
     ends3d = part_endpoints(pts)                                  # (T, P, 2, 3)
     pc = np.einsum("tvij,tvpej->tvpei", R, ends3d[:, None] - eye[:, :, None, None])
-    ends = pc[..., :2] / pc[..., 2:]
-    scales = 1.0 / pc.mean(axis=-2)[..., 2]                       # (T, V, P)
+    return VirtualViews(poses=poses, R=R, eye=eye, ends=pc[..., :2] / pc[..., 2:],
+                        depths=pc.mean(axis=-2)[..., 2])
+
+
+def training_pairs(poses: np.ndarray, views: ViewSampling,
+                   part_scale: bool = False) -> TrainingPairs:
+    """(X, Y) pairs: every training pose seen from many virtual cameras, plus
+    mirrored copies (:func:`virtual_views`).
+
+    Parameters
+    ----------
+    poses : ndarray of shape (T, 47)
+    """
+    vv = virtual_views(poses, views)
+    T, V = vv.R.shape[:2]
     n = T * V
-    feats, R_v, _ = virtual_features(ends.reshape(n, N_PARTS, 2, 2),
-                                     scales.reshape(n, N_PARTS),
-                                     R.reshape(n, 3, 3)[:, :, 1], part_scale)
-    R_root = quat.to_matrix(poses[:, GAMMA])                      # (T, 3, 3)
-    R_gamma = R_v.reshape(T, V, 3, 3) @ R @ R_root[:, None]
+    feats, R_v, _ = virtual_features(vv.ends.reshape(n, N_PARTS, 2, 2),
+                                     1.0 / vv.depths.reshape(n, N_PARTS),
+                                     vv.R.reshape(n, 3, 3)[:, :, 1], part_scale)
+    R_root = quat.to_matrix(vv.poses[:, GAMMA])                   # (T, 3, 3)
+    R_gamma = R_v.reshape(T, V, 3, 3) @ vv.R @ R_root[:, None]
     gamma = quat.align_signs(quat.from_matrix(R_gamma.reshape(n, 3, 3)))
-    theta = np.repeat(poses[:, THETA], V, axis=0)
+    theta = np.repeat(vv.poses[:, THETA], V, axis=0)
     return TrainingPairs(features=feats, theta=theta, gamma=gamma)
 
 

@@ -68,3 +68,25 @@ def states_from_pose(Y: np.ndarray, camera: Camera) -> np.ndarray:
     ends2d = camera.project(ends3d)
     z = camera.to_camera(ends3d.mean(axis=-2))[..., 2]
     return states_from_endpoints(ends2d, camera.K[1, 1] / z)
+
+
+def markers2d_from_states(X: np.ndarray) -> np.ndarray:
+    """The 15 markers' pixels (..., 15, 2) implied by part states X (..., 10, 5).
+
+    Joints shared by two parts (thorax, elbows, knees) are the mean of the two
+    parts' endpoints; the head marker lies on the head axis at the head centre's
+    fraction of its length.
+    """
+    from .skeleton import HEAD_CENTRE, HEAD_TOP, MARKER_INDEX, PART_AXES, POINT_NAMES
+    e = endpoints_from_states(X)                                     # (..., 10, 2, 2)
+    sums = {}
+    for p, (a, b) in enumerate(PART_AXES):
+        for name, pt in ((a, e[..., p, 0, :]), (b, e[..., p, 1, :])):
+            sums.setdefault(name, []).append(pt)
+    out = np.empty(X.shape[:-2] + (15, 2))
+    for name, pts in sums.items():
+        if name in MARKER_INDEX:
+            out[..., MARKER_INDEX[name], :] = np.mean(pts, axis=0)
+    k = HEAD_CENTRE[1] / HEAD_TOP[1]
+    out[..., MARKER_INDEX["head"], :] = e[..., 1, 0, :] + k * (e[..., 1, 1, :] - e[..., 1, 0, :])
+    return out

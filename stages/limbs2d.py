@@ -1,0 +1,215 @@
+"""The 2D loose-limbed body model (paper §4.3, after Sigal & Black CVPR 2006).
+
+For each of 8 discrete views V (the body's azimuth relative to the camera, in 45°
+bins; 0 the person faces the camera, 2 the camera sees their right side, 4 their
+back, 6 their left side) the model holds
+
+- kinematic conditionals psi^K_ij(X_j | X_i, V) for every kinematic edge in both
+  directions, each a mixture of Gaussians over the *relative* state of X_j in the
+  frame of X_i (position offset rotated into X_i's axis and divided by its scale,
+  rotation difference, log scale ratio, foreshortening of X_j);
+- the fixed depth ordering of the parts for that view;
+- which pairs of parts can occlude one another (the occlusion edges of Fig. 3b).
+
+All are learned from the train clips seen through many virtual cameras.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import logsumexp
+
+from .body.skeleton import GAMMA, N_PARTS, PART_RADII
+from .body import quaternion as quat
+from .lift3d import ViewSampling, virtual_views
+
+N_VIEWS = 8
+#: Kinematic edges (parent, child) of the 10 parts (Fig. 3b, black).
+KINEMATIC_EDGES = ((0, 1), (0, 2), (2, 3), (0, 4), (4, 5), (0, 6), (6, 7), (0, 8), (8, 9))
+#: Both directions of every kinematic edge, the order of the model's arrays.
+DIRECTED_EDGES = KINEMATIC_EDGES + tuple((b, a) for a, b in KINEMATIC_EDGES)
+REL_DIM = 5
+
+
+def wrap_angle(a: np.ndarray) -> np.ndarray:
+    """Angles wrapped to [-pi, pi)."""
+    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+
+
+def relative_state(Xa: np.ndarray, Xb: np.ndarray) -> np.ndarray:
+    """X_b in the frame of X_a, shape broadcast(...) + (5,).
+
+    r = (R(-phi_a) (c_b - c_a) / s_a, wrap(phi_b - phi_a), log(s_b / s_a), f_b).
+    """
+    d = Xb[..., :2] - Xa[..., :2]
+    c, s = np.cos(Xa[..., 2]), np.sin(Xa[..., 2])
+    return np.stack([(c * d[..., 0] + s * d[..., 1]) / Xa[..., 3],
+                     (-s * d[..., 0] + c * d[..., 1]) / Xa[..., 3],
+                     wrap_angle(Xb[..., 2] - Xa[..., 2]),
+                     np.log(Xb[..., 3] / Xa[..., 3]),
+                     np.broadcast_to(Xb[..., 4], d.shape[:-1])], axis=-1)
+
+
+def compose_state(Xa: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """The inverse of :func:`relative_state`: X_b from X_a and r."""
+    c, s = np.cos(Xa[..., 2]), np.sin(Xa[..., 2])
+    dx = Xa[..., 3] * (c * r[..., 0] - s * r[..., 1])
+    dy = Xa[..., 3] * (s * r[..., 0] + c * r[..., 1])
+    return np.stack([Xa[..., 0] + dx, Xa[..., 1] + dy, wrap_angle(Xa[..., 2] + r[..., 2]),
+                     Xa[..., 3] * np.exp(r[..., 3]), r[..., 4]], axis=-1)
+
+
+def log_jacobian(Xa: np.ndarray, Xb: np.ndarray) -> np.ndarray:
+    """log |d r / d X_b|: the density of X_b is the density of r times this."""
+    return -2 * np.log(Xa[..., 3]) - np.log(Xb[..., 3])
+
+
+def view_indices(poses: np.ndarray, camera_centres: np.ndarray) -> np.ndarray:
+    """Discrete views (N,) of poses (N, 47) seen from camera centres (N, 3).
+
+    The relative azimuth about world +Y of the body's facing direction (root +x on
+    the ground) from the direction person -> camera, in 45° bins (as ``render``).
+    """
+    f = quat.to_matrix(poses[:, GAMMA])[:, :, 0]
+    psi = np.arctan2(-f[:, 2], f[:, 0])
+    c = camera_centres[:, [0, 2]] - poses[:, [0, 2]]
+    alpha = np.arctan2(-c[:, 1], c[:, 0])
+    return np.round((psi - alpha) / (2 * np.pi / N_VIEWS)).astype(int) % N_VIEWS
+
+
+@dataclass
+class LimbModel:
+    """The learned 2D loose-limbed model.
+
+    Attributes
+    ----------
+    weights : ndarray of shape (V, E, C)
+        Mixture weights of each view's directed edges (E = 18, order DIRECTED_EDGES).
+    means : ndarray of shape (V, E, C, 5)
+    covariances : ndarray of shape (V, E, C, 5, 5)
+    depth_rank : ndarray of shape (V, 10)
+        0 for the part nearest the camera in that view, 9 for the farthest.
+    can_occlude : ndarray of shape (V, 10, 10), bool
+        [v, a, b]: in view v, part a lies in front of part b and their images overlap
+        often enough to matter.
+    view_prior : ndarray of shape (V,)
+    """
+
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+    depth_rank: np.ndarray
+    can_occlude: np.ndarray
+    view_prior: np.ndarray
+
+    def conditional(self, view: int, frm: int, to: int) -> "LimbConditional":
+        e = DIRECTED_EDGES.index((frm, to))
+        return LimbConditional(self.weights[view, e], self.means[view, e],
+                               self.covariances[view, e])
+
+    def occluders(self, view: int, part: int) -> list[int]:
+        """Parts that can occlude ``part`` in ``view`` (they lie in front of it)."""
+        return [int(a) for a in np.flatnonzero(self.can_occlude[view, :, part])]
+
+
+@dataclass
+class LimbConditional:
+    """psi^K(X_to | X_from, V): a Gaussian mixture over relative states."""
+
+    weights: np.ndarray
+    means: np.ndarray
+    covariances: np.ndarray
+
+    def __post_init__(self):
+        self._chol = np.linalg.cholesky(self.covariances)
+        self._prec_chol = np.linalg.inv(self._chol)                   # (C, 5, 5)
+        self._log_norm = (np.log(np.maximum(self.weights, 1e-300))
+                          - np.sum(np.log(np.diagonal(self._chol, axis1=1, axis2=2)), 1)
+                          - 0.5 * REL_DIM * np.log(2 * np.pi))
+
+    def log_density(self, x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
+        """log psi(x_to[m] | x_from[n]), shape (n, m)."""
+        r = relative_state(x_from[:, None], x_to[None])               # (n, m, 5)
+        d = r[:, :, None, :] - self.means                              # (n, m, C, 5)
+        d[..., 2] = wrap_angle(d[..., 2])
+        z = np.einsum("cij,nmcj->nmci", self._prec_chol, d)
+        lp = logsumexp(self._log_norm - 0.5 * np.sum(z * z, axis=-1), axis=-1)
+        return lp + log_jacobian(x_from[:, None], x_to[None])
+
+    def sample(self, x_from: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        k = rng.choice(len(self.weights), size=len(x_from), p=self.weights / self.weights.sum())
+        eps = rng.standard_normal((len(x_from), REL_DIM))
+        r = self.means[k] + np.einsum("nij,nj->ni", self._chol[k], eps)
+        out = compose_state(x_from, r)
+        out[:, 4] = np.clip(out[:, 4], 0.0, 1.2)
+        return out
+
+
+# ------------------------------------------------------------------ learning
+@dataclass(frozen=True)
+class LimbTraining:
+    """Options of train-limbs."""
+
+    views: ViewSampling = ViewSampling(views_per_pose=32)
+    components: int = 6
+    overlap_fraction: float = 0.05
+    seed: int = 0
+
+
+def training_states(poses: np.ndarray, views: ViewSampling):
+    """2D part states (N, 10, 5) in normalised coordinates (focal 1), their views (N,)
+    and part depths (N, 10), from poses seen by virtual cameras."""
+    vv = virtual_views(poses, views)
+    T, V = vv.R.shape[:2]
+    ends = vv.ends.reshape(T * V, N_PARTS, 2, 2)
+    s = 1.0 / vv.depths.reshape(T * V, N_PARTS)
+    from .body.state2d import states_from_endpoints
+    X = states_from_endpoints(ends, s)
+    views_idx = view_indices(np.repeat(vv.poses, V, axis=0), vv.eye.reshape(-1, 3))
+    return X, views_idx, vv.depths.reshape(T * V, N_PARTS)
+
+
+def _segments_overlap(Xa: np.ndarray, Xb: np.ndarray, wa: float, wb: float) -> np.ndarray:
+    """Whether two parts' trapezoids (approximated by their axes thickened by the mean
+    half-widths wa, wb, in units of scale) overlap, per row (N,)."""
+    from .body.state2d import endpoints_from_states
+    t = np.linspace(0, 1, 7)
+    ea, eb = endpoints_from_states(Xa[:, None])[:, 0], endpoints_from_states(Xb[:, None])[:, 0]
+    pa = ea[:, None, 0] + t[None, :, None] * (ea[:, None, 1] - ea[:, None, 0])
+    pb = eb[:, None, 0] + t[None, :, None] * (eb[:, None, 1] - eb[:, None, 0])
+    dmin = np.min(np.linalg.norm(pa[:, :, None] - pb[:, None], axis=-1), axis=(1, 2))
+    return dmin < (wa * Xa[:, 3] + wb * Xb[:, 3])
+
+
+def fit_limb_model(poses: np.ndarray, options: LimbTraining = LimbTraining()) -> LimbModel:
+    """Learn the view-based 2D loose-limbed model from training poses (T, 47)."""
+    from sklearn.mixture import GaussianMixture
+    X, view, depth = training_states(poses, options.views)
+    C, E = options.components, len(DIRECTED_EDGES)
+    W = np.zeros((N_VIEWS, E, C))
+    MU = np.zeros((N_VIEWS, E, C, REL_DIM))
+    COV = np.tile(np.eye(REL_DIM), (N_VIEWS, E, C, 1, 1))
+    rank = np.zeros((N_VIEWS, N_PARTS), int)
+    occl = np.zeros((N_VIEWS, N_PARTS, N_PARTS), bool)
+    prior = np.bincount(view, minlength=N_VIEWS).astype(float) + 1.0
+    half = PART_RADII.mean(axis=1)
+    for v in range(N_VIEWS):
+        sel = view == v
+        Xv = X[sel]
+        if len(Xv) < 10 * C:
+            raise ValueError(f"view {v}: only {len(Xv)} training states")
+        for e, (a, b) in enumerate(DIRECTED_EDGES):
+            r = relative_state(Xv[:, a], Xv[:, b])
+            g = GaussianMixture(C, covariance_type="full", reg_covar=1e-4,
+                                random_state=options.seed).fit(r)
+            W[v, e], MU[v, e], COV[v, e] = g.weights_, g.means_, g.covariances_
+        rel_depth = depth[sel] - depth[sel][:, :1]
+        rank[v] = np.argsort(np.argsort(rel_depth.mean(axis=0)))
+        for a in range(N_PARTS):
+            for b in range(N_PARTS):
+                if a == b or rank[v, a] >= rank[v, b]:
+                    continue
+                frac = _segments_overlap(Xv[:, a], Xv[:, b], half[a], half[b]).mean()
+                occl[v, a, b] = frac >= options.overlap_fraction
+    return LimbModel(W, MU, COV, rank, occl, prior / prior.sum())
