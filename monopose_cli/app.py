@@ -138,6 +138,28 @@ def sweep_moe(action: str = ActionOpt, config: Optional[Path] = ConfigOpt,
     typer.echo(f"wrote {out} and {out.with_suffix('.png')}")
 
 
+@app.command("train-limbs")
+def train_limbs(action: str = ActionOpt, config: Optional[Path] = ConfigOpt,
+                mocap: Path = MocapOpt,
+                out: Optional[Path] = typer.Option(None, "--out", "-o",
+                                                   help="Default build/models/body2d_ACTION.h5."),
+                views: Optional[int] = typer.Option(None, "--views",
+                                                    help="Virtual cameras per training pose."),
+                components: Optional[int] = typer.Option(None, "--components",
+                                                         help="Gaussians per conditional.")):
+    """Learn the 2D loose-limbed model of §4.3 from the action's train clips: per view,
+    the kinematic conditionals (Gaussian mixtures over relative part states), the
+    depth order of the parts and which pairs can occlude."""
+    from . import jobs
+    cfg = load_config(action, config)
+    cfg = override(cfg, "limbs", "option", views_per_pose=views, components=components)
+    out = out or Path("build/models") / f"body2d_{cfg.action}.h5"
+    r = jobs.train_limbs(cfg, mocap, out)
+    typer.echo(f"trained the 2D limb model of {r['action']} on {r['poses']} poses in "
+               f"{r['seconds']:.1f} s ({r['occlusion_pairs']} occlusion pairs over 8 views); "
+               f"wrote {r['out']}")
+
+
 def _parse_list(text: str, kind, name: str) -> tuple:
     try:
         return tuple(kind(v) for v in text.split(",") if v.strip())
@@ -164,6 +186,8 @@ def predict_moe(input: Path = typer.Argument(..., help="HDF5 with 2D states 'X' 
                    f"{t['rel_mm']:.1f} mm pelvis-relative, {t['pa_mm']:.1f} mm Procrustes")
 
 
+from . import proposals_cmd  # noqa: E402
+proposals_cmd.register(app)
 from . import render_cmd  # noqa: E402
 render_cmd.register(app)
 def main() -> None:

@@ -140,3 +140,32 @@ def load_predictor(path: Path | str) -> tuple[PosePredictor, dict]:
         except (KeyError, ValueError, TypeError) as exc:
             raise InputError(f"{path}: damaged MoE model ({exc})") from None
         return pred, json.loads(f.attrs["config"])
+
+
+# ------------------------------------------------------------ 2D limb model
+LIMB_ARRAYS = ("weights", "means", "covariances", "depth_rank", "can_occlude", "view_prior")
+
+
+def save_limb_model(path: Path | str, model, config: dict, inputs_hash: str,
+                    extra: dict | None = None) -> None:
+    """``models/body2d_ACTION.h5``: the view-based 2D loose-limbed model."""
+    from stages.limbs2d import DIRECTED_EDGES
+    with atomic_h5(path) as f:
+        stamp(f, "train-limbs", config, inputs_hash)
+        f.attrs["kind"] = "limb-model"
+        f.attrs["directed_edges"] = json.dumps(DIRECTED_EDGES)
+        for k, v in (extra or {}).items():
+            f.attrs[k] = v
+        for name in LIMB_ARRAYS:
+            f.create_dataset(name, data=getattr(model, name))
+
+
+def load_limb_model(path: Path | str):
+    """The :class:`stages.limbs2d.LimbModel` of a train-limbs file."""
+    from stages.limbs2d import DIRECTED_EDGES, LimbModel
+    with open_artifact(path, "train-limbs") as f:
+        if f.attrs.get("kind") != "limb-model" or any(n not in f for n in LIMB_ARRAYS):
+            raise InputError(f"{path}: not a monopose 2D limb model")
+        if json.loads(f.attrs["directed_edges"]) != [list(e) for e in DIRECTED_EDGES]:
+            raise InputError(f"{path}: limb model of another body graph")
+        return LimbModel(**{n: f[n][()] for n in LIMB_ARRAYS}), json.loads(f.attrs["config"])

@@ -62,6 +62,16 @@ class SweepConfig:
 
 
 @dataclass(frozen=True)
+class LimbsConfig:
+    """train-limbs: the 2D loose-limbed model (§4.3)."""
+
+    views_per_pose: int = 16
+    components: int = 6
+    overlap_fraction: float = 0.05
+    seed: int = 0
+
+
+@dataclass(frozen=True)
 class ActionConfig:
     """Everything that trains and evaluates one action's models."""
 
@@ -70,6 +80,7 @@ class ActionConfig:
     moe: MoeConfig = field(default_factory=MoeConfig)
     eval: EvalConfig = field(default_factory=EvalConfig)
     sweep: SweepConfig = field(default_factory=SweepConfig)
+    limbs: LimbsConfig = field(default_factory=LimbsConfig)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -86,7 +97,8 @@ def config_hash(d: dict) -> str:
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
-_SECTIONS = {"views": ViewSampling, "moe": MoeConfig, "eval": EvalConfig, "sweep": SweepConfig}
+_SECTIONS = {"views": ViewSampling, "moe": MoeConfig, "eval": EvalConfig, "sweep": SweepConfig,
+             "limbs": LimbsConfig}
 
 
 def _coerce(cls, section: str, key: str, value, default, source: str):
@@ -156,6 +168,9 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.sweep.seeds >= 1, "sweep.seeds", "must be >= 1"),
         (cfg.sweep.views_per_pose >= 1, "sweep.views_per_pose", "must be >= 1"),
         (cfg.sweep.max_iter >= 1, "sweep.max_iter", "must be >= 1"),
+        (cfg.limbs.views_per_pose >= 1, "limbs.views_per_pose", "must be >= 1"),
+        (1 <= cfg.limbs.components <= 50, "limbs.components", "must be 1..50"),
+        (0 <= cfg.limbs.overlap_fraction <= 1, "limbs.overlap_fraction", "must be 0..1"),
     ]
     for ok, key, msg in checks:
         if not ok:

@@ -130,13 +130,33 @@ def eval_moe(model_path: Path, mocap_path: Path, plot: Path | None) -> dict:
 
 
 def _config_from_dict(d: dict) -> ActionConfig:
-    import dataclasses
-    from .config import EvalConfig, MoeConfig, SweepConfig
+    from .config import EvalConfig, LimbsConfig, MoeConfig, SweepConfig
     conv = lambda cls, v: cls(**{k: tuple(x) if isinstance(x, list) else x
                                  for k, x in v.items()})
     return ActionConfig(action=d["action"], views=conv(ViewSampling, d["views"]),
                         moe=conv(MoeConfig, d["moe"]), eval=conv(EvalConfig, d["eval"]),
-                        sweep=conv(SweepConfig, d["sweep"]))
+                        sweep=conv(SweepConfig, d["sweep"]),
+                        limbs=conv(LimbsConfig, d.get("limbs", {})))
+
+
+# ---------------------------------------------------------------- train-limbs
+def train_limbs(cfg: ActionConfig, mocap_path: Path, out: Path) -> dict:
+    """Learn the action's view-based 2D loose-limbed model (§4.3) into ``out``."""
+    from stages import limbs2d
+    clips = action_clips(load_mocap(mocap_path), cfg.action, "train")
+    poses = np.concatenate([c.Y for c in clips])
+    lc = cfg.limbs
+    views = ViewSampling(**{**cfg.views.__dict__, "views_per_pose": lc.views_per_pose,
+                            "seed": lc.seed})
+    t0 = time.perf_counter()
+    model = limbs2d.fit_limb_model(poses, limbs2d.LimbTraining(
+        views=views, components=lc.components, overlap_fraction=lc.overlap_fraction,
+        seed=lc.seed))
+    seconds = time.perf_counter() - t0
+    artifacts.save_limb_model(out, model, cfg.to_dict(), artifacts.file_hash(mocap_path),
+                              extra={"action": cfg.action, "train_seconds": seconds})
+    return {"action": cfg.action, "poses": len(poses), "seconds": seconds, "out": str(out),
+            "occlusion_pairs": int(model.can_occlude.sum())}
 
 
 def format_eval_table(results: dict) -> str:

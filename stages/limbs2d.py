@@ -124,18 +124,21 @@ class LimbConditional:
     def __post_init__(self):
         self._chol = np.linalg.cholesky(self.covariances)
         self._prec_chol = np.linalg.inv(self._chol)                   # (C, 5, 5)
+        self._prec_chol_t = np.swapaxes(self._prec_chol, 1, 2).astype(np.float32)
         self._log_norm = (np.log(np.maximum(self.weights, 1e-300))
                           - np.sum(np.log(np.diagonal(self._chol, axis1=1, axis2=2)), 1)
                           - 0.5 * REL_DIM * np.log(2 * np.pi))
 
     def log_density(self, x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
         """log psi(x_to[m] | x_from[n]), shape (n, m)."""
-        r = relative_state(x_from[:, None], x_to[None])               # (n, m, 5)
-        d = r[:, :, None, :] - self.means                              # (n, m, C, 5)
+        r = relative_state(x_from[:, None], x_to[None]).astype(np.float32)   # (n, m, 5)
+        d = r[:, :, None, :] - self.means.astype(np.float32)                # (n, m, C, 5)
         d[..., 2] = wrap_angle(d[..., 2])
-        z = np.einsum("cij,nmcj->nmci", self._prec_chol, d)
-        lp = logsumexp(self._log_norm - 0.5 * np.sum(z * z, axis=-1), axis=-1)
-        return lp + log_jacobian(x_from[:, None], x_to[None])
+        z = np.matmul(d[..., None, :], self._prec_chol_t)[..., 0, :]       # L^-1 d
+        q = self._log_norm.astype(np.float32) - 0.5 * np.einsum("nmci,nmci->nmc", z, z)
+        top = q.max(axis=-1)
+        lp = top + np.log(np.exp(q - top[..., None]).sum(axis=-1))
+        return lp.astype(np.float64) + log_jacobian(x_from[:, None], x_to[None])
 
     def sample(self, x_from: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         k = rng.choice(len(self.weights), size=len(x_from), p=self.weights / self.weights.sum())

@@ -109,3 +109,16 @@ def test_errors_are_one_line(tmp_path, trained, args, message):
     assert "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert not (tmp_path / "build" / "models").exists()
+
+
+def test_train_limbs_writes_a_loadable_model(trained, tmp_path):
+    from monopose_cli.artifacts import load_limb_model
+    r = runner.invoke(app, ["train-limbs", "--config", TINY, "--mocap",
+                            str(trained / "mocap.h5"), "--out", str(tmp_path / "b.h5")])
+    assert r.exit_code == 0, r.output
+    model, cfg = load_limb_model(tmp_path / "b.h5")
+    assert model.weights.shape == (8, 18, 2) and cfg["action"] == "walking"
+    from monopose_cli.artifacts import load_predictor
+    from stages.errors import InputError
+    with pytest.raises(InputError, match="not a 'train-moe' file"):
+        load_predictor(tmp_path / "b.h5")

@@ -1,0 +1,72 @@
+"""The 2D loose-limbed model: relative states, conditionals, views, depth order."""
+import numpy as np
+import pytest
+
+from stages import limbs2d
+from stages.body.camera import orbit_camera
+from stages.lift3d import ViewSampling
+from stages.mocap import clip_path, read_clip
+from stages.render import view_indices as render_views
+
+
+@pytest.fixture(scope="module")
+def walk():
+    return read_clip(clip_path("humanoid3d_walk"), name="w").Y
+
+
+@pytest.fixture(scope="module")
+def model(walk):
+    return limbs2d.fit_limb_model(walk, limbs2d.LimbTraining(
+        views=ViewSampling(views_per_pose=24), components=2))
+
+
+def test_relative_state_inverts():
+    rng = np.random.default_rng(0)
+    Xa = np.c_[rng.uniform(0, 600, (50, 2)), rng.uniform(-3, 3, 50), rng.uniform(50, 200, 50),
+               rng.uniform(0, 1, 50)]
+    Xb = np.c_[rng.uniform(0, 600, (50, 2)), rng.uniform(-3, 3, 50), rng.uniform(50, 200, 50),
+               rng.uniform(0, 1, 50)]
+    r = limbs2d.relative_state(Xa, Xb)
+    back = limbs2d.compose_state(Xa, r)
+    np.testing.assert_allclose(back[:, [0, 1, 3, 4]], Xb[:, [0, 1, 3, 4]], atol=1e-9)
+    np.testing.assert_allclose(limbs2d.wrap_angle(back[:, 2] - Xb[:, 2]), 0, atol=1e-12)
+    # hand-worked: b one scale-unit along a's axis, rotated by +90 deg
+    a = np.array([[100.0, 100.0, np.pi / 2, 50.0, 1.0]])
+    b = np.array([[100.0, 150.0, np.pi, 100.0, 0.5]])
+    np.testing.assert_allclose(limbs2d.relative_state(a, b),
+                               [[1.0, 0.0, np.pi / 2, np.log(2), 0.5]], atol=1e-12)
+
+
+def test_conditional_matches_its_mixture_and_jacobian(model):
+    from sklearn.mixture import GaussianMixture
+    c = model.conditional(2, 0, 1)
+    g = GaussianMixture(len(c.weights), covariance_type="full")
+    g.weights_, g.means_, g.covariances_ = c.weights, c.means, c.covariances
+    g.precisions_cholesky_ = np.linalg.cholesky(np.linalg.inv(c.covariances))
+    rng = np.random.default_rng(1)
+    xa = np.array([[320.0, 240.0, -1.4, 120.0, 0.9]] * 3)
+    xb = c.sample(xa, rng)
+    r = limbs2d.relative_state(xa[:1], xb)
+    expect = g.score_samples(r) + limbs2d.log_jacobian(xa[:1], xb)
+    np.testing.assert_allclose(c.log_density(xa[:1], xb)[0], expect, rtol=1e-4, atol=1e-4)
+
+
+def test_view_indices_agree_with_render(walk):
+    cam = orbit_camera(walk[:, :3].mean(0), 130, 10, 5)
+    np.testing.assert_array_equal(
+        limbs2d.view_indices(walk, np.tile(cam.centre, (len(walk), 1))),
+        render_views(walk, cam))
+
+
+def test_depth_order_and_occlusion_in_side_views(model):
+    names = ("torso", "head", "left_upper_arm", "left_lower_arm", "right_upper_arm",
+             "right_lower_arm", "left_thigh", "left_shin", "right_thigh", "right_shin")
+    i = {n: k for k, n in enumerate(names)}
+    # view 2: the camera sees the right side: the right arm is in front of the torso,
+    # which is in front of the left arm; view 6 the other way round
+    r2, r6 = model.depth_rank[2], model.depth_rank[6]
+    assert r2[i["right_upper_arm"]] < r2[i["torso"]] < r2[i["left_upper_arm"]]
+    assert r6[i["left_upper_arm"]] < r6[i["torso"]] < r6[i["right_upper_arm"]]
+    assert model.can_occlude[2, i["torso"], i["left_upper_arm"]]
+    assert not model.can_occlude[2, i["left_upper_arm"], i["torso"]]
+    np.testing.assert_allclose(model.view_prior.sum(), 1)
