@@ -1,0 +1,258 @@
+"""``monopose proposals``: the I/O around :mod:`stages.proposals`.
+
+Reads and checks the video, camera and (optional) background, estimates the
+background from the video when none is given, optionally fits the per-part colour
+model from a first silhouette-only pass over a few frames, then runs
+:func:`stages.proposals.proposals_from_features` over every frame with
+:func:`monopose_cli.runner.run_per_frame` into ``RUN/proposals.h5``.
+
+Also :func:`proposal_accuracy` (the benchmark figure against a truth file) and
+:func:`draw_proposals` (an overlay PNG).
+"""
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import h5py
+import numpy as np
+
+from stages.body.camera import Camera, load_camera
+from stages.body.skeleton import N_PARTS, PART_LENGTHS, PART_NAMES, PART_RADII
+from stages.body.state2d import endpoints_from_states
+from stages.errors import InputError
+from stages.features import compute_features, estimate_background
+from stages.proposals import (ColourModel, ProposalConfig, fit_colour_model,
+                              proposals_from_features)
+
+from . import artifacts
+from .runner import run_per_frame
+
+STAGE = "proposals"
+OUT_NAME = "proposals.h5"
+
+
+# ---------------------------------------------------------------------- inputs
+@dataclass(frozen=True)
+class VideoInfo:
+    """What the checks found out about a video: frames and size."""
+
+    path: Path
+    n_frames: int
+    width: int
+    height: int
+
+
+def probe_video(path: Path, camera: Camera, max_sample: int = 25
+                ) -> tuple[VideoInfo, np.ndarray]:
+    """Check a video against its camera and count its frames.
+
+    Returns
+    -------
+    info : VideoInfo
+    sample : ndarray of shape (k, H, W, 3), uint8
+        Up to ``max_sample`` evenly spaced frames (for the background estimate).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: video file not found")
+    cap = cv2.VideoCapture(str(path))
+    try:
+        if not cap.isOpened():
+            raise InputError(f"{path}: not a video OpenCV can read")
+        ok, first = cap.read()
+        if not ok or first is None:
+            raise InputError(f"{path}: not a video OpenCV can read, or it has no frames")
+        h, w = first.shape[:2]
+        if (w, h) != (camera.width, camera.height):
+            raise InputError(f"{path}: frames are {w}x{h} but the camera is "
+                             f"{camera.width}x{camera.height}")
+        n = 1
+        while cap.grab():
+            n += 1
+    finally:
+        cap.release()
+    idx = np.unique(np.linspace(0, n - 1, min(n, max_sample)).round().astype(int))
+    return VideoInfo(path, n, w, h), read_frames(path, idx.tolist())
+
+
+def read_frames(path: Path, frames: list[int]) -> np.ndarray:
+    """Frames ``frames`` (increasing) of a video, shape (len(frames), H, W, 3) uint8.
+
+    Seeks to each run of consecutive frames (exact for intra-frame codecs such as
+    MJPG) and reads through it.
+    """
+    cap = cv2.VideoCapture(str(path))
+    out, pos = [], -1
+    try:
+        for i in frames:
+            if i != pos:
+                cap.set(cv2.CAP_PROP_POS_FRAMES, i)
+                pos = i
+            ok, img = cap.read()
+            if not ok:
+                raise InputError(f"{path}: cannot read frame {i}")
+            out.append(img)
+            pos += 1
+    finally:
+        cap.release()
+    return np.stack(out)
+
+
+def load_background(path: Path, info: VideoInfo) -> np.ndarray:
+    """A background image (H, W, 3) uint8 of the video's size."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: background image not found")
+    img = cv2.imread(str(path), cv2.IMREAD_COLOR)
+    if img is None:
+        raise InputError(f"{path}: not an image OpenCV can read")
+    if img.shape[:2] != (info.height, info.width):
+        raise InputError(f"{path}: background is {img.shape[1]}x{img.shape[0]} but the video "
+                         f"is {info.width}x{info.height}")
+    return img
+
+
+# ---------------------------------------------------------------------- compute
+@dataclass(frozen=True)
+class ProposalTask:
+    """The per-chunk computation the runner hands to its workers (picklable)."""
+
+    video: Path
+    background: np.ndarray
+    camera: Camera
+    config: ProposalConfig
+    colour: ColourModel | None = None
+
+    def __call__(self, frames: list[int]) -> dict[str, np.ndarray]:
+        imgs = read_frames(self.video, frames)
+        st = np.empty((len(frames), N_PARTS, self.config.n_keep, 5), np.float32)
+        sc = np.empty((len(frames), N_PARTS, self.config.n_keep), np.float32)
+        for k, img in enumerate(imgs):
+            feats = compute_features(img, self.background)
+            st[k], sc[k] = proposals_from_features(feats, self.camera, self.config,
+                                                   self.colour)
+        return {"states": st, "scores": sc}
+
+
+def learn_colour(video: Path, background: np.ndarray, camera: Camera,
+                 config: ProposalConfig, n_frames: int) -> ColourModel:
+    """First pass (§4.2 colour): silhouette-only proposals on a few frames; the pixels
+    under each part's top proposals give its Lab Gaussian."""
+    idx = np.unique(np.linspace(0, n_frames - 1, min(n_frames, config.colour_frames))
+                    .round().astype(int))
+    labs, fgs, states = [], [], []
+    for img in read_frames(video, idx.tolist()):
+        feats = compute_features(img, background)
+        st, _ = proposals_from_features(feats, camera, config)
+        labs.append(feats.lab), fgs.append(feats.fg), states.append(st[:, :3])
+    return fit_colour_model(labs, fgs, states, weight=config.colour_weight)
+
+
+def run_proposals(video: Path, camera_path: Path, out_dir: Path,
+                  background_path: Path | None = None,
+                  config: ProposalConfig = ProposalConfig(), jobs: int = -1,
+                  force: bool = False, progress: bool = True) -> dict:
+    """``RUN/proposals.h5``: states (T, 10, n_keep, 5) and scores (T, 10, n_keep).
+
+    Every input is checked before anything is written.
+    """
+    video, out_dir = Path(video), Path(out_dir)
+    camera = load_camera(camera_path)
+    info, sample = probe_video(video, camera)
+    if background_path is not None:
+        background = load_background(background_path, info)
+        inputs = artifacts.file_hash(video, camera_path, background_path)
+    else:
+        background = estimate_background(sample)
+        inputs = artifacts.file_hash(video, camera_path)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise InputError(f"--out: {out_dir} exists and is not a folder")
+    cfg = {"proposals": config.to_dict(),
+           "background": "file" if background_path is not None else "estimated"}
+    colour = None
+    if config.colour_weight > 0:
+        colour = learn_colour(video, background, camera, config, info.n_frames)
+    task = ProposalTask(video, background, camera, config, colour)
+    n = config.n_keep
+    out = run_per_frame(out_dir / OUT_NAME, STAGE, cfg, inputs, info.n_frames, task,
+                        {"states": ((N_PARTS, n, 5), np.float32),
+                         "scores": ((N_PARTS, n), np.float32)},
+                        jobs=jobs, progress=progress, force=force)
+    return {"out": str(out), "frames": info.n_frames}
+
+
+# ---------------------------------------------------------------------- evaluation
+def proposal_accuracy(run_dir: Path, truth_path: Path) -> dict:
+    """How close the proposals come to the true part states.
+
+    The error of a proposal is the mean distance (px) of its two axis endpoints to
+    the true ones. "best": for each frame and part the proposal nearest the truth
+    (the best single proposal); "top": the top-scored proposal.
+
+    Returns
+    -------
+    dict with ``best_px``, ``top_px`` (means over frames and parts),
+    ``best_px_per_part``, ``top_px_per_part`` (dicts by part name), ``frames``.
+    """
+    with artifacts.open_artifact(Path(run_dir) / OUT_NAME, STAGE) as f:
+        states, scores = f["states"][()].astype(float), f["scores"][()].astype(float)
+    with h5py.File(truth_path, "r") as f:
+        X = f["X"][()].astype(float)
+    if X.shape[0] != states.shape[0]:
+        raise InputError(f"{truth_path}: {X.shape[0]} frames, proposals have "
+                         f"{states.shape[0]}")
+    ends = endpoints_from_states(states.transpose(0, 2, 1, 3))          # (T, n, 10, 2, 2)
+    true = endpoints_from_states(X)[:, None]                             # (T, 1, 10, 2, 2)
+    err = np.linalg.norm(ends - true, axis=-1).mean(-1)                  # (T, n, 10)
+    best = err.min(1)                                                    # (T, 10)
+    top = np.take_along_axis(err, scores.argmax(2)[:, None, :], axis=1)[:, 0]  # (T, 10)
+    return {"frames": int(len(X)), "best_px": float(best.mean()), "top_px": float(top.mean()),
+            "best_px_per_part": dict(zip(PART_NAMES, best.mean(0).round(2).tolist())),
+            "top_px_per_part": dict(zip(PART_NAMES, top.mean(0).round(2).tolist()))}
+
+
+# ---------------------------------------------------------------------- drawing
+PART_COLOURS = ((255, 255, 255), (0, 255, 255), (255, 80, 0), (255, 180, 0), (0, 0, 255),
+                (0, 140, 255), (0, 255, 0), (150, 255, 0), (255, 0, 255), (160, 0, 255))
+
+
+def trapezoid(X: np.ndarray, part: int) -> np.ndarray:
+    """Corners (4, 2) of the projected trapezoid of a part state X (5,)."""
+    a = np.array([np.cos(X[2]), np.sin(X[2])])
+    n = np.array([-a[1], a[0]])
+    h = 0.5 * X[3] * X[4] * PART_LENGTHS[part]
+    r0, r1 = X[3] * PART_RADII[part]
+    c = X[:2]
+    return np.array([c - h * a - r0 * n, c + h * a - r1 * n, c + h * a + r1 * n,
+                     c - h * a + r0 * n])
+
+
+def draw_proposals(frame: np.ndarray, states: np.ndarray, top: int = 3,
+                   truth: np.ndarray | None = None) -> np.ndarray:
+    """The frame with the ``top`` proposals of each part drawn (colour per part, the
+    best thickest), and the true states in thin grey if given."""
+    img = frame.copy()
+    if truth is not None:
+        for p in range(N_PARTS):
+            cv2.polylines(img, [trapezoid(truth[p], p).round().astype(np.int32)], True,
+                          (128, 128, 128), 1, cv2.LINE_AA)
+    for k in reversed(range(top)):
+        for p in range(N_PARTS):
+            cv2.polylines(img, [trapezoid(states[p, k], p).round().astype(np.int32)], True,
+                          PART_COLOURS[p], 2 if k == 0 else 1, cv2.LINE_AA)
+    return img
+
+
+def legend(img: np.ndarray) -> np.ndarray:
+    """Part names in their colours down the left edge."""
+    for p, name in enumerate(PART_NAMES):
+        cv2.putText(img, name, (5, 15 + 14 * p), cv2.FONT_HERSHEY_SIMPLEX, 0.4,
+                    PART_COLOURS[p], 1, cv2.LINE_AA)
+    return img
+
+
+def write_json(path: Path, data: dict) -> None:
+    Path(path).write_text(json.dumps(data, indent=1))

@@ -1,0 +1,189 @@
+"""The per-frame runner every per-frame stage uses: resume, cache, parallelise.
+
+:func:`run_per_frame` fills the datasets of an artifact frame by frame:
+
+- results go into a partial file next to ``out`` (``.NAME.partial.h5``) that holds the
+  datasets (T, *shape), a ``done`` bool (T,) mask and the artifact's stamp
+  (FORMATS.md attributes); after each chunk of frames the parent writes the chunk and
+  marks it done (flushed), so a killed run loses at most the chunks in flight;
+- a rerun with the same ``config_hash`` and ``inputs_hash`` skips the done frames; a
+  different config or inputs starts over (and says so on stderr); ``force`` recomputes;
+- when every frame is done the partial file is renamed (os.replace) to ``out``: a final
+  artifact always has ``done`` all True, and an ``out`` with matching hashes is reused;
+- chunks run in joblib workers that return arrays; only the parent writes. Compute
+  functions must take any randomness from :func:`frame_rng` (``SeedSequence(seed)
+  .spawn`` per frame), so 1 and 2 jobs give identical results.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+from pathlib import Path
+from typing import Callable
+
+import h5py
+import numpy as np
+
+from stages.errors import InputError
+
+from .artifacts import stamp
+
+
+def config_hash(config: dict) -> str:
+    """The hash :func:`monopose_cli.artifacts.stamp` writes for ``config``."""
+    return hashlib.sha256(json.dumps(config, sort_keys=True).encode()).hexdigest()[:16]
+
+
+def frame_rng(seed: int, frame: int) -> np.random.Generator:
+    """The random stream of one frame: child ``frame`` of ``SeedSequence(seed).spawn``.
+
+    ``SeedSequence(seed).spawn(n)[i]`` is ``SeedSequence(seed, spawn_key=(i,))``, so this
+    does not depend on how many frames there are or which worker runs the frame.
+    """
+    return np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(int(frame),)))
+
+
+def partial_path(out: Path) -> Path:
+    """``.NAME.partial.h5`` next to ``out`` (``NAME`` is out's stem)."""
+    return out.with_name(f".{out.stem}.partial.h5")
+
+
+def _say(msg: str) -> None:
+    print(msg, file=sys.stderr, flush=True)
+
+
+def _matches(path: Path, stage: str, chash: str, inputs_hash: str) -> bool | None:
+    """Whether the file at ``path`` is of this stage, config and inputs (None: unreadable)."""
+    try:
+        with h5py.File(path, "r") as f:
+            return (f.attrs.get("stage") == stage and f.attrs.get("config_hash") == chash
+                    and f.attrs.get("inputs_hash") == inputs_hash and "done" in f)
+    except OSError:
+        return None
+
+
+def _complete(path: Path, n_frames: int, datasets: dict) -> bool:
+    with h5py.File(path, "r") as f:
+        done = f["done"][()]
+        return len(done) == n_frames and bool(done.all()) and all(
+            k in f and f[k].shape == (n_frames, *shape) for k, (shape, _) in datasets.items())
+
+
+def _create_partial(path: Path, stage: str, config: dict, inputs_hash: str, n_frames: int,
+                    datasets: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with h5py.File(path, "w") as f:
+        stamp(f, stage, config, inputs_hash)
+        for name, (shape, dtype) in datasets.items():
+            f.create_dataset(name, shape=(n_frames, *shape), dtype=np.dtype(dtype),
+                             chunks=(1, *shape) if n_frames else None)
+        f.create_dataset("done", data=np.zeros(n_frames, bool))
+
+
+def run_per_frame(out: Path, stage: str, config: dict, inputs_hash: str, n_frames: int,
+                  compute: Callable[[list[int]], dict[str, np.ndarray]],
+                  datasets: dict[str, tuple[tuple, np.dtype]], jobs: int = -1,
+                  chunk: int = 8, progress: bool = True, force: bool = False) -> Path:
+    """Compute the per-frame datasets of an artifact, resumably and in parallel.
+
+    Parameters
+    ----------
+    out : Path
+        The artifact to write, e.g. ``RUN/proposals.h5``.
+    stage : str
+        Its ``stage`` attribute.
+    config : dict
+        The resolved stage config (JSON-able); its hash decides reuse.
+    inputs_hash : str
+        Hash of the inputs; decides reuse.
+    n_frames : int
+    compute : callable
+        ``compute(frames: list[int]) -> {name: ndarray of shape (len(frames), *shape)}``
+        for every name of ``datasets``. Runs in worker processes (must be picklable by
+        cloudpickle; read big inputs inside rather than closing over them).
+    datasets : dict of name -> (shape, dtype)
+        Per-frame shape (without the leading T) and dtype of each dataset.
+    jobs : int
+        joblib ``n_jobs`` (-1: all cores, 1: in this process).
+    chunk : int
+        Frames per task.
+    progress : bool
+        A tqdm progress bar on stderr.
+    force : bool
+        Recompute everything.
+
+    Returns
+    -------
+    Path
+        ``out``.
+    """
+    out = Path(out)
+    if chunk < 1:
+        raise InputError(f"chunk: must be at least 1, got {chunk}")
+    chash = config_hash(config)
+    if out.exists() and not force:
+        if _matches(out, stage, chash, inputs_hash) and _complete(out, n_frames, datasets):
+            return out
+        _say(f"{out}: made with another config or inputs; recomputing")
+    part = partial_path(out)
+    fresh = True
+    if part.exists() and not force:
+        ok = _matches(part, stage, chash, inputs_hash)
+        if ok:
+            with h5py.File(part, "r") as f:
+                fresh = not (len(f["done"]) == n_frames and all(
+                    k in f and f[k].shape == (n_frames, *s) for k, (s, _) in datasets.items()))
+        if fresh:
+            _say(f"{part}: partial results of another config or inputs; starting over")
+    if fresh:
+        _create_partial(part, stage, config, inputs_hash, n_frames, datasets)
+    with h5py.File(part, "r+") as f:
+        todo = np.flatnonzero(~f["done"][()])
+        if len(todo) < n_frames and len(todo):
+            _say(f"{out}: resuming, {n_frames - len(todo)} of {n_frames} frames already done")
+        chunks = [todo[i:i + chunk].tolist() for i in range(0, len(todo), chunk)]
+        _run_chunks(f, chunks, compute, datasets, jobs, progress, stage)
+    os.replace(part, out)
+    return out
+
+
+def _run_chunks(f: h5py.File, chunks: list[list[int]], compute, datasets: dict, jobs: int,
+                progress: bool, stage: str) -> None:
+    """Run ``compute`` over chunks in joblib workers; write each result as it arrives."""
+    if not chunks:
+        return
+    from joblib import Parallel, delayed
+    from tqdm import tqdm
+    total = sum(len(c) for c in chunks)
+    with tqdm(total=total, desc=stage, unit="frame", file=sys.stderr,
+              disable=not progress, leave=False) as bar:
+        if jobs == 1 or len(chunks) == 1:
+            results = (compute(c) for c in chunks)
+        else:
+            results = Parallel(n_jobs=jobs, return_as="generator")(
+                delayed(compute)(c) for c in chunks)
+        for frames, res in zip(chunks, results):
+            _write_chunk(f, frames, res, datasets)
+            bar.update(len(frames))
+
+
+def _write_chunk(f: h5py.File, frames: list[int], res: dict, datasets: dict) -> None:
+    idx = np.asarray(frames)
+    for name, (shape, dtype) in datasets.items():
+        arr = np.asarray(res[name], dtype=np.dtype(dtype))
+        if arr.shape != (len(idx), *shape):
+            raise ValueError(f"compute returned {name} of shape {arr.shape}, expected "
+                             f"{(len(idx), *shape)}")
+        # frames of a chunk are increasing: a slice when contiguous, else fancy indexing
+        if np.all(np.diff(idx) == 1):
+            f[name][idx[0]:idx[-1] + 1] = arr
+        else:
+            f[name][idx] = arr
+    done = f["done"]
+    if np.all(np.diff(idx) == 1):
+        done[idx[0]:idx[-1] + 1] = True
+    else:
+        done[idx] = True
+    f.flush()

@@ -1,0 +1,329 @@
+"""Features, part likelihoods, proposals, the per-frame runner and the proposals CLI."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import cv2
+import h5py
+import numpy as np
+import pytest
+
+from monopose_cli.runner import config_hash, frame_rng, partial_path, run_per_frame
+from stages.body.camera import look_at
+from stages.body.skeleton import PART_LENGTHS, PART_RADII
+from stages.body.state2d import endpoints_from_states
+from stages.features import (EPS, compute_features, estimate_background, features_from_fg,
+                             foreground_probability)
+from stages.proposals import (KAPPA, ProposalConfig, _band, part_log_likelihood, propose,
+                              proposals_from_features, scale_range)
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def trapezoid(X, part, widen=0.0):
+    """Corners of a part's trapezoid, its radii widened by ``widen`` px per side."""
+    a = np.array([np.cos(X[2]), np.sin(X[2])])
+    n = np.array([-a[1], a[0]])
+    h = 0.5 * X[3] * X[4] * PART_LENGTHS[part]
+    r0, r1 = X[3] * PART_RADII[part] + widen
+    c = X[:2]
+    return np.array([c - h * a - r0 * n, c + h * a - r1 * n, c + h * a + r1 * n,
+                     c - h * a + r0 * n])
+
+
+def mask_of(poly, shape, scale=8):
+    """A polygon's pixel mask, rasterised at ``scale`` x sub-pixel precision."""
+    m = np.zeros(shape, np.uint8)
+    cv2.fillConvexPoly(m, np.round(poly * scale).astype(np.int32), 1, cv2.LINE_8,
+                       shift=int(np.log2(scale)))
+    return m.astype(bool)
+
+
+def naive_log_likelihood(fg, X, part, up=4):
+    """The pixel sums of the likelihood with filled masks: sum of l over the trapezoid
+    minus the sum over the side bands, / KAPPA, on a ``up`` x finer pixel grid (so the
+    masks' areas are the polygons' areas). Returns (value, sum of |l| / KAPPA)."""
+    p = np.clip(fg, EPS, 1 - EPS)
+    l = np.log(p) - np.log1p(-p)
+    H, W = fg.shape
+    # pixel (I, J) of the fine grid sits at ((J + 0.5) / up - 0.5, (I + 0.5) / up - 0.5)
+    lf = cv2.resize(l, (W * up, H * up), interpolation=cv2.INTER_LINEAR)
+    to_fine = lambda poly: (poly + 0.5) * up - 0.5
+    inside = mask_of(to_fine(trapezoid(X, part)), lf.shape)
+    # the side bands: the trapezoid widened by each end's band width, minus the inside
+    outer = mask_of(to_fine(trapezoid(X, part, widen=_band(X[3] * PART_RADII[part]))),
+                    lf.shape)
+    band = outer & ~inside
+    a = up * up * KAPPA
+    return ((lf[inside].sum() - lf[band].sum()) / a,
+            (np.abs(lf[inside]).sum() + np.abs(lf[band]).sum()) / a)
+
+
+def smooth_fg(shape=(120, 160), seed=0):
+    rng = np.random.default_rng(seed)
+    fg = rng.uniform(0, 1, (shape[0] // 20, shape[1] // 20)).astype(np.float32)
+    return cv2.resize(fg, shape[::-1], interpolation=cv2.INTER_CUBIC).clip(0, 1)
+
+
+# ---------------------------------------------------------------- likelihood
+def test_vectorised_likelihood_matches_naive_pixel_sums():
+    fg = smooth_fg()
+    feats = features_from_fg(fg)
+    rng = np.random.default_rng(1)
+    for part in (0, 3, 6):
+        X = np.column_stack([rng.uniform(50, 110, 4), rng.uniform(40, 80, 4),
+                             rng.uniform(-np.pi, np.pi, 4), rng.uniform(100, 140, 4),
+                             rng.uniform(0.6, 1.0, 4)])
+        fast = part_log_likelihood(feats, X, part)
+        naive, mass = np.array([naive_log_likelihood(fg, x, part) for x in X]).T
+        # sampled sums against pixel sums: within 6% of the evidence mass |l|
+        assert np.all(np.abs(fast - naive) < 0.06 * mass + 0.5), (fast, naive, mass)
+
+
+def test_likelihood_exact_on_a_filled_part():
+    """A part exactly covered by foreground, with background around, scores the
+    analytic value: (A_in - (-A_out)) * logit(1 - EPS) / KAPPA (up to the pseudo-points)."""
+    X = np.array([80.0, 60.0, 0.3, 120.0, 1.0])
+    fg = mask_of(trapezoid(X, 6), (120, 160)).astype(np.float32)
+    s_in = part_log_likelihood(features_from_fg(fg), X[None], 6)[0]
+    assert s_in > 0
+    assert part_log_likelihood(features_from_fg(1 - fg), X[None], 6)[0] < -s_in * 0.5
+
+
+def test_occluded_points_are_ignored():
+    rng = np.random.default_rng(2)
+    fg = np.zeros((120, 160), np.float32)
+    back = np.array([80.0, 60.0, 0.0, 120.0, 1.0])     # a thigh, horizontal
+    front = np.array([80.0, 60.0, np.pi / 2, 120.0, 1.0])  # a forearm across it
+    fg[mask_of(trapezoid(back, 6), fg.shape)] = 1
+    fg[mask_of(trapezoid(front, 3), fg.shape)] = 1
+    other = fg.copy()
+    occ = mask_of(trapezoid(front, 3, widen=2), fg.shape)
+    other[occ] = rng.uniform(0, 1, occ.sum())          # change the occluder's pixels
+    f1, f2 = features_from_fg(fg), features_from_fg(other)
+    a = part_log_likelihood(f1, back[None], 6, front[None], [3])
+    b = part_log_likelihood(f2, back[None], 6, front[None], [3])
+    np.testing.assert_allclose(a, b, rtol=1e-6)
+    # per-state occluders (n, m, 5) give the same
+    c = part_log_likelihood(f2, back[None], 6, front[None, None], [3])
+    np.testing.assert_allclose(b, c)
+    # without the occluder the changed pixels do matter
+    assert abs(part_log_likelihood(f1, back[None], 6)[0] -
+               part_log_likelihood(f2, back[None], 6)[0]) > 1e-3
+    # a part fully inside a (wider) occluder has no evidence: log phi = 0
+    assert part_log_likelihood(f2, back[None], 6, back[None], [0])[0] == 0
+
+
+# ---------------------------------------------------------------- rendered frame
+@pytest.fixture(scope="module")
+def rendered(tmp_path_factory):
+    from stages import render
+    from stages.render import RenderConfig, SequenceRenderer  # noqa: F401
+    pytest.importorskip("pybullet")
+    out = tmp_path_factory.mktemp("seq") / "tl1"
+    r = subprocess.run([sys.executable, "-m", "monopose_cli", "render", "--clip",
+                        "walker/turn_left1", "--out", str(out), "--fps", "6"],
+                       cwd=ROOT, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return out
+
+
+def _frame(seq, i=0):
+    cap = cv2.VideoCapture(str(seq / "video.avi"))
+    cap.set(cv2.CAP_PROP_POS_FRAMES, i)
+    ok, img = cap.read()
+    assert ok
+    return img
+
+
+def test_true_states_beat_perturbed(rendered):
+    from stages.body.camera import load_camera  # noqa: F401
+    frame, bg = _frame(rendered), cv2.imread(str(rendered / "background.png"))
+    with h5py.File(rendered / "truth.h5") as f:
+        X = f["X"][0]
+    feats = compute_features(frame, bg)
+    # perturbations: shifts, a rotation, a 30% narrower part (same length), a 30% smaller
+    # part. (Larger-than-true parts are not tested: a part that grows along a chain of
+    # foreground, e.g. a thigh reaching into torso and shin, or over the other leg,
+    # covers more foreground and can score higher; silhouettes do not tell where a limb
+    # ends, the 2D body model does.)
+    wins = 0
+    for p in (0, 1, 6, 7, 8, 9):       # parts that are mostly visible from this view
+        x = X[p]
+        base = part_log_likelihood(feats, x[None], p)[0]
+        pert = np.array([x + [12, 0, 0, 0, 0], x + [0, -12, 0, 0, 0],
+                         x + [0, 0, 0.6, 0, 0], x * [1, 1, 1, 0.7, 1 / 0.7], x * [1, 1, 1, 0.7, 1]])
+        wins += np.sum(base > part_log_likelihood(feats, pert, p))
+    assert wins >= 0.9 * 6 * 5
+
+
+def test_proposals_find_most_parts(rendered):
+    from stages.body.camera import load_camera
+    cam = load_camera(rendered / "camera.json")
+    frame, bg = _frame(rendered), cv2.imread(str(rendered / "background.png"))
+    with h5py.File(rendered / "truth.h5") as f:
+        X = f["X"][0]
+    feats = compute_features(frame, bg)
+    cfg = ProposalConfig()
+    states, scores = proposals_from_features(feats, cam, cfg)
+    assert states.shape == (10, 100, 5) and scores.shape == (10, 100)
+    assert np.all(np.diff(scores, axis=1) <= 1e-9)
+    s_min, s_max = scale_range(feats.fg, cam)
+    assert s_min < np.median(X[:, 3]) < s_max
+    ends = endpoints_from_states(states.transpose(1, 0, 2))             # (100, 10, 2, 2)
+    err = np.linalg.norm(ends - endpoints_from_states(X)[None], axis=-1).mean(-1).min(0)
+    assert np.sum(err < 15) >= 7, err
+    # propose on its own gives the same as through proposals_from_features
+    st0, sc0 = propose(feats, 0, 100, scale_range=(s_min, s_max), config=cfg)
+    np.testing.assert_allclose(sc0, scores[0])
+
+
+def test_foreground_ignores_shadow_and_gain():
+    rng = np.random.default_rng(3)
+    bg = rng.integers(60, 200, (60, 80, 3)).astype(np.uint8)
+    bg = cv2.GaussianBlur(bg, (0, 0), 3)
+    frame = (bg.astype(float) * 1.15).clip(0, 255)                    # brighter lighting
+    frame[10:50, 5:25] *= 0.6                                           # a shadow
+    frame[20:40, 50:65] = (30, 160, 40)                                 # a person
+    frame = (frame + rng.normal(0, 2, frame.shape)).clip(0, 255).astype(np.uint8)
+    p = foreground_probability(frame, bg)
+    assert p.dtype == np.float32 and p.shape == (60, 80)
+    assert p[23:37, 53:62].mean() > 0.8
+    assert p[12:48, 7:23].mean() < 0.2
+    assert p[45:, 30:].mean() < 0.1
+
+
+def test_estimate_background_removes_a_moving_object():
+    bg = np.full((40, 60, 3), 120, np.uint8)
+    frames = np.repeat(bg[None], 9, axis=0).copy()
+    for t in range(9):
+        frames[t, 10:20, 5 * t:5 * t + 8] = (20, 200, 30)
+    est = estimate_background(frames)
+    assert np.abs(est.astype(int) - bg).max() <= 2
+
+
+# ---------------------------------------------------------------- runner
+class Compute:
+    """A compute function with randomness from the per-frame streams."""
+
+    def __init__(self, fail_after=None, flag=None):
+        self.fail_after, self.flag = fail_after, flag
+
+    def __call__(self, frames):
+        if self.fail_after is not None and min(frames) >= self.fail_after:
+            raise RuntimeError("killed")
+        a = np.stack([frame_rng(7, i).normal(size=3) for i in frames])
+        return {"a": a.astype(np.float32), "b": np.asarray(frames, np.int32)[:, None]}
+
+
+DS = {"a": ((3,), np.float32), "b": ((1,), np.int32)}
+
+
+def test_runner_resume_config_and_jobs(tmp_path):
+    ref = run_per_frame(tmp_path / "ref.h5", "toy", {"k": 1}, "in", 21, Compute(), DS,
+                        jobs=1, chunk=4, progress=False)
+    with h5py.File(ref) as f:
+        A = f["a"][()]
+        assert f["done"][()].all() and f.attrs["config_hash"] == config_hash({"k": 1})
+        assert list(f["b"][:, 0]) == list(range(21))
+    out = tmp_path / "run" / "x.h5"
+    with pytest.raises(RuntimeError):
+        run_per_frame(out, "toy", {"k": 1}, "in", 21, Compute(fail_after=8), DS, jobs=1,
+                      chunk=4, progress=False)
+    assert not out.exists() and partial_path(out).exists()
+    with h5py.File(partial_path(out)) as f:
+        assert f["done"][()].sum() == 8
+    run_per_frame(out, "toy", {"k": 1}, "in", 21, Compute(), DS, jobs=1, chunk=4,
+                  progress=False)
+    assert out.exists() and not partial_path(out).exists()
+    with h5py.File(out) as f:
+        np.testing.assert_array_equal(f["a"][()], A)
+    # up to date: nothing recomputed (a failing compute is never called)
+    run_per_frame(out, "toy", {"k": 1}, "in", 21, Compute(fail_after=0), DS, progress=False)
+    # a changed config recomputes
+    with pytest.raises(RuntimeError):
+        run_per_frame(out, "toy", {"k": 2}, "in", 21, Compute(fail_after=0), DS,
+                      progress=False, jobs=1)
+    run_per_frame(out, "toy", {"k": 2}, "in", 21, Compute(), DS, jobs=2, chunk=3,
+                  progress=False)
+    with h5py.File(out) as f:
+        assert f.attrs["config_hash"] == config_hash({"k": 2})
+        np.testing.assert_array_equal(f["a"][()], A)      # 2 jobs == 1 job
+
+
+def test_runner_force_and_changed_inputs(tmp_path, capsys):
+    out = tmp_path / "x.h5"
+    run_per_frame(out, "toy", {"k": 1}, "in", 5, Compute(), DS, progress=False, jobs=1)
+    with pytest.raises(RuntimeError):
+        run_per_frame(out, "toy", {"k": 1}, "in", 5, Compute(fail_after=0), DS,
+                      progress=False, jobs=1, force=True)
+    with pytest.raises(RuntimeError):
+        run_per_frame(out, "toy", {"k": 1}, "other", 5, Compute(fail_after=0), DS,
+                      progress=False, jobs=1)
+    assert "recomputing" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- CLI
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "monopose_cli", "proposals", *args],
+                          cwd=ROOT, capture_output=True, text=True)
+
+
+@pytest.fixture
+def small_seq(tmp_path):
+    cam = look_at([4.0, 1.2, 0.0], [0.0, 0.9, 0.0], width=64, height=48, focal=60)
+    cam.save(tmp_path / "camera.json")
+    w = cv2.VideoWriter(str(tmp_path / "video.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 10,
+                        (64, 48))
+    for t in range(3):
+        img = np.full((48, 64, 3), 100, np.uint8)
+        img[10:40, 20 + t:30 + t] = (20, 30, 200)
+        w.write(img)
+    w.release()
+    cv2.imwrite(str(tmp_path / "background.png"), np.full((48, 64, 3), 100, np.uint8))
+    cv2.imwrite(str(tmp_path / "small.png"), np.full((10, 10, 3), 100, np.uint8))
+    (tmp_path / "notvideo.avi").write_text("hello")
+    w = cv2.VideoWriter(str(tmp_path / "big.avi"), cv2.VideoWriter_fourcc(*"MJPG"), 10,
+                        (32, 24))
+    w.write(np.zeros((24, 32, 3), np.uint8))
+    w.release()
+    return tmp_path
+
+
+@pytest.mark.parametrize("case, needle", [
+    ("missing", "video file not found"), ("notvideo", "not a video"),
+    ("size", "camera is 64x48"), ("background", "background is 10x10"),
+    ("nobackground", "background image not found")])
+def test_cli_errors(small_seq, case, needle):
+    d = small_seq
+    video, bg = d / "video.avi", d / "background.png"
+    if case == "missing":
+        video = d / "nope.avi"
+    elif case == "notvideo":
+        video = d / "notvideo.avi"
+    elif case == "size":
+        video = d / "big.avi"
+    elif case == "background":
+        bg = d / "small.png"
+    elif case == "nobackground":
+        bg = d / "nope.png"
+    r = _cli(str(video), "--camera", str(d / "camera.json"), "--background", str(bg),
+             "--out", str(d / "run"), "--quiet")
+    assert r.returncode != 0
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in r.stderr, r.stderr
+    assert needle in lines[0]
+    assert not (d / "run" / "proposals.h5").exists()
+
+
+def test_cli_writes_artifact(small_seq):
+    d = small_seq
+    r = _cli(str(d / "video.avi"), "--camera", str(d / "camera.json"), "--out",
+             str(d / "run"), "--quiet", "--jobs", "1")
+    assert r.returncode == 0, r.stderr
+    with h5py.File(d / "run" / "proposals.h5") as f:
+        assert f["states"].shape == (3, 10, 100, 5) and f["states"].dtype == np.float32
+        assert f["scores"].shape == (3, 10, 100) and f["done"][()].all()
+        assert f.attrs["stage"] == "proposals" and "config_hash" in f.attrs
