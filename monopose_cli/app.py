@@ -160,6 +160,40 @@ def train_limbs(action: str = ActionOpt, config: Optional[Path] = ConfigOpt,
                f"wrote {r['out']}")
 
 
+@app.command("nbp2d")
+def nbp2d_cmd(run: Path = typer.Argument(..., help="A run folder with proposals.h5."),
+              model: Path = typer.Option(Path("build/models/body2d_walking.h5"), "--model",
+                                         "-m", help="A train-limbs model."),
+              particles: int = typer.Option(100, "--particles", min=10,
+                                            help="Particles per belief."),
+              iterations: int = typer.Option(5, "--iterations", min=1,
+                                             help="PAMPAS iterations."),
+              views: int = typer.Option(3, "--views", min=1, max=8,
+                                        help="Views solved in full per frame."),
+              figures: Optional[str] = typer.Option(None, "--figures",
+                                                    help="Frames for Fig. 2 PNGs, e.g. 0,10."),
+              jobs: int = typer.Option(-1, "--jobs", help="Parallel workers (-1: all cores)."),
+              force: bool = typer.Option(False, "--force", help="Recompute every frame."),
+              quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
+              truth: Optional[Path] = typer.Option(None, "--truth",
+                                                   help="truth.h5: print the 2D error.")):
+    """Find the person in 2D (§4.3): PAMPAS on the view-based loose-limbed model with
+    occlusion-sensitive likelihoods; the view by Viterbi over the video. Writes
+    RUN/nbp2d.h5 (beliefs, view posterior, most likely pose, map/markers2d)."""
+    from stages.nbp2d import Nbp2dConfig
+
+    from .nbp2d_job import nbp2d_accuracy, run_nbp2d
+    frames = _parse_list(figures, int, "--figures") if figures else []
+    cfg = Nbp2dConfig(n_particles=particles, n_iter=iterations, views=views)
+    r = run_nbp2d(run, model, cfg, jobs, force, not quiet, list(frames))
+    typer.echo(f"wrote {r['out']} ({r['frames']} frames)")
+    for p in r["figures"]:
+        typer.echo(f"figure: {p}")
+    if truth is not None:
+        a = nbp2d_accuracy(run, truth)
+        typer.echo(f"2D error of map/markers2d: {a['mean_px']:.1f} px")
+
+
 def _parse_list(text: str, kind, name: str) -> tuple:
     try:
         return tuple(kind(v) for v in text.split(",") if v.strip())

@@ -172,6 +172,7 @@ def run_proposals(video: Path, camera_path: Path, out_dir: Path,
         raise InputError(f"--out: {out_dir} exists and is not a folder")
     cfg = {"proposals": config.to_dict(),
            "background": "file" if background_path is not None else "estimated"}
+    write_run_inputs(out_dir, video, camera_path, background, cfg["background"])
     colour = None
     if config.colour_weight > 0:
         colour = learn_colour(video, background, camera, config, info.n_frames)
@@ -182,6 +183,40 @@ def run_proposals(video: Path, camera_path: Path, out_dir: Path,
                          "scores": ((N_PARTS, n), np.float32)},
                         jobs=jobs, progress=progress, force=force)
     return {"out": str(out), "frames": info.n_frames}
+
+
+INPUTS_NAME = "inputs.json"
+BACKGROUND_NAME = "background.png"
+
+
+def write_run_inputs(out_dir: Path, video: Path, camera_path: Path, background: np.ndarray,
+                     source: str) -> None:
+    """``RUN/inputs.json`` (the video and camera of the run) and ``RUN/background.png``
+    (the background the features use, given or estimated), for the later stages."""
+    import json
+    import os
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tmp = out_dir / f".{BACKGROUND_NAME}.tmp.png"
+    cv2.imwrite(str(tmp), background)
+    os.replace(tmp, out_dir / BACKGROUND_NAME)
+    tmp = out_dir / f".{INPUTS_NAME}.tmp"
+    tmp.write_text(json.dumps({"video": str(Path(video).resolve()),
+                               "camera": str(Path(camera_path).resolve()),
+                               "background": BACKGROUND_NAME, "background_source": source},
+                              indent=1))
+    os.replace(tmp, out_dir / INPUTS_NAME)
+
+
+def read_run_inputs(run_dir: Path) -> tuple[Path, Camera, np.ndarray, VideoInfo]:
+    """The video path, camera, background and video info of a run folder."""
+    import json
+    p = Path(run_dir) / INPUTS_NAME
+    if not p.is_file():
+        raise InputError(f"{run_dir}: no {INPUTS_NAME}: run `monopose proposals` first")
+    d = json.loads(p.read_text())
+    camera = load_camera(d["camera"])
+    info, _ = probe_video(Path(d["video"]), camera)
+    return Path(d["video"]), camera, load_background(Path(run_dir) / d["background"], info), info
 
 
 # ---------------------------------------------------------------------- evaluation

@@ -53,14 +53,17 @@ class Particles:
     x: np.ndarray
     log_w: np.ndarray
     incoming: dict = field(default_factory=dict)
+    log_belief: np.ndarray | None = None
 
     @property
     def weights(self) -> np.ndarray:
         return np.exp(self.log_w)
 
     def best(self) -> np.ndarray:
-        """The most probable particle (D,)."""
-        return self.x[int(np.argmax(self.log_w))]
+        """The most likely particle (D,): the highest belief density phi prod m (not
+        the highest importance weight, which also divides by the proposal density)."""
+        score = self.log_w if self.log_belief is None else self.log_belief
+        return self.x[int(np.argmax(score))]
 
 
 def normalise_log(log_w: np.ndarray) -> np.ndarray:
@@ -132,7 +135,8 @@ def sample_message(graph: Graph, beliefs: list, i: int, j: int, back: np.ndarray
 def pampas(graph: Graph, proposals: Sequence[Proposal],
            log_likelihood: Callable[[int, np.ndarray, list], np.ndarray],
            n_particles: int = 100, n_iter: int = 5,
-           rng: np.random.Generator | None = None) -> PampasResult:
+           rng: np.random.Generator | None = None,
+           schedule: Sequence[int] | None = None) -> PampasResult:
     """Particle message passing on a (loopy) graph.
 
     Parameters
@@ -143,6 +147,8 @@ def pampas(graph: Graph, proposals: Sequence[Proposal],
         the current beliefs of other nodes (occlusion reasoning)
     n_particles : particles per belief
     n_iter : message-passing iterations (all nodes updated once per iteration)
+    schedule : the order in which the nodes are updated within an iteration (each
+        update uses the newest beliefs of its neighbours); default 0..P-1
 
     Returns
     -------
@@ -150,6 +156,7 @@ def pampas(graph: Graph, proposals: Sequence[Proposal],
     """
     rng = rng or np.random.default_rng(0)
     P = graph.n_nodes
+    schedule = list(range(P)) if schedule is None else list(schedule)
     # iteration 0: beliefs are the likelihood-weighted proposals
     beliefs = []
     for j in range(P):
@@ -157,8 +164,7 @@ def pampas(graph: Graph, proposals: Sequence[Proposal],
         lw = log_likelihood(j, x, None) - proposals[j].log_density(x)
         beliefs.append(Particles(x, normalise_log(lw)))
     for _ in range(n_iter):
-        new = []
-        for j in range(P):
+        for j in schedule:
             nbrs = graph.neighbours(j)
             sources = 1 + len(nbrs)
             counts = np.full(sources, n_particles // sources)
@@ -175,7 +181,7 @@ def pampas(graph: Graph, proposals: Sequence[Proposal],
             log_q = logsumexp(np.vstack([proposals[j].log_density(x)[None], log_msgs]),
                               axis=0) - np.log(sources)
             log_target = log_likelihood(j, x, beliefs) + log_msgs.sum(axis=0)
-            new.append(Particles(x, normalise_log(log_target - log_q),
-                                 {i: log_msgs[k] for k, i in enumerate(nbrs)}))
-        beliefs = new
+            # sequential (Gauss-Seidel) schedule: later nodes see this belief at once
+            beliefs[j] = Particles(x, normalise_log(log_target - log_q),
+                                   {i: log_msgs[k] for k, i in enumerate(nbrs)}, log_target)
     return PampasResult(beliefs=beliefs, iterations=n_iter)

@@ -253,7 +253,8 @@ def fit_colour_model(labs: Sequence[np.ndarray], fgs: Sequence[np.ndarray],
 def part_log_likelihood(features: Features, X: np.ndarray, part: int,
                         occluders: np.ndarray | None = None,
                         occluder_parts: Sequence[int] | None = None,
-                        colour_model: ColourModel | None = None) -> np.ndarray:
+                        colour_model: ColourModel | None = None,
+                        effective_points: float | None = None) -> np.ndarray:
     """The local image log-likelihood log phi(I | X_i) of part ``part`` at n states.
 
     See the module docstring for the sample grid, the bounded pixel terms, the
@@ -273,6 +274,12 @@ def part_log_likelihood(features: Features, X: np.ndarray, part: int,
         The part index of each occluder.
     colour_model : ColourModel, optional
         Adds the colour log ratio of the inside points (independence).
+    effective_points : float, optional
+        Count every part as this many independent observations instead of its area
+        / KAPPA: the score is then a mean evidence per point times a constant, which
+        does not grow with the part's size (a part stretched along a run of
+        foreground gains nothing). Used by PAMPAS, where the size is left to the
+        kinematic conditionals.
 
     Returns
     -------
@@ -295,6 +302,9 @@ def part_log_likelihood(features: Features, X: np.ndarray, part: int,
         col = colour_model.log_ratio(lab, part)
         ll = ll + np.where(GRID_INSIDE, colour_model.weight * col, 0.0)
     a_in, a_out = region_areas(X, part)
+    if effective_points is not None:
+        k = effective_points * KAPPA / np.maximum(a_in, 1e-9)
+        a_in, a_out = a_in * k, a_out * k
     return _normalised_sum(ll, use, a_in, a_out)
 
 

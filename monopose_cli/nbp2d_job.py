@@ -1,0 +1,164 @@
+"""``monopose nbp2d RUN/``: PAMPAS per frame (resumable, parallel), then the view
+sequence by Viterbi, into ``RUN/nbp2d.h5``."""
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from pathlib import Path
+
+import cv2
+import h5py
+import numpy as np
+
+from stages import nbp2d
+from stages.body.camera import Camera
+from stages.body.skeleton import MARKER_NAMES, N_PARTS
+from stages.body.state2d import endpoints_from_states, markers2d_from_states
+from stages.errors import InputError
+from stages.features import compute_features
+from stages.limbs2d import LimbModel
+
+from . import artifacts
+from .proposals_job import read_frames, read_run_inputs
+from .runner import frame_rng, run_per_frame
+
+FRAMES_NAME = "nbp2d_views.h5"
+OUT_NAME = "nbp2d.h5"
+
+
+@dataclass
+class Nbp2dTask:
+    """The per-frame work: features, then PAMPAS for the most promising views."""
+
+    video: Path
+    background: np.ndarray
+    camera: Camera
+    model: LimbModel
+    config: nbp2d.Nbp2dConfig
+    states: np.ndarray          # (T, 10, K, 5) proposals
+    scores: np.ndarray          # (T, 10, K)
+
+    def __call__(self, frames: list[int]) -> dict[str, np.ndarray]:
+        out = {k: [] for k in ("views", "scores", "states", "weights", "map", "posterior")}
+        for t, img in zip(frames, read_frames(self.video, frames)):
+            feats = compute_features(img, self.background)
+            r = nbp2d.infer_frame(feats, self.states[t].astype(float),
+                                  self.scores[t].astype(float), self.model, self.config,
+                                  frame_rng(self.config.seed, t))
+            for k, v in (("views", r.views), ("scores", r.scores), ("states", r.states),
+                         ("weights", r.weights), ("map", r.map_states),
+                         ("posterior", r.view_posterior)):
+                out[k].append(v)
+        return {k: np.stack(v) for k, v in out.items()}
+
+
+def read_proposals(run_dir: Path) -> tuple[np.ndarray, np.ndarray, str]:
+    path = Path(run_dir) / "proposals.h5"
+    with artifacts.open_artifact(path, "proposals") as f:
+        return f["states"][()], f["scores"][()], str(f.attrs["config_hash"])
+
+
+def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: int = -1,
+              force: bool = False, progress: bool = True,
+              figures: list[int] | None = None) -> dict:
+    """PAMPAS on every frame of a run, then the most probable view sequence."""
+    run_dir = Path(run_dir)
+    video, camera, background, info = read_run_inputs(run_dir)
+    states, scores, prop_hash = read_proposals(run_dir)
+    if len(states) != info.n_frames:
+        raise InputError(f"{run_dir / 'proposals.h5'}: {len(states)} frames but the video "
+                         f"has {info.n_frames}")
+    model, model_cfg = artifacts.load_limb_model(model_path)
+    k, n = config.views, config.n_particles
+    cfg = {"nbp2d": dataclasses.asdict(config), "model_action": model_cfg.get("action")}
+    inputs = prop_hash + artifacts.file_hash(model_path)
+    task = Nbp2dTask(video, background, camera, model, config, states, scores)
+    frames_path = run_per_frame(
+        run_dir / FRAMES_NAME, "nbp2d-views", cfg, inputs, info.n_frames, task,
+        {"views": ((k,), np.int16), "scores": ((k,), np.float64),
+         "states": ((k, N_PARTS, n, 5), np.float32), "weights": ((k, N_PARTS, n), np.float32),
+         "map": ((k, N_PARTS, 5), np.float32), "posterior": ((nbp2d.N_VIEWS,), np.float32)},
+        jobs=jobs, progress=progress, force=force)
+    with h5py.File(frames_path, "r") as f:
+        views, vscores = f["views"][()].astype(int), f["scores"][()]
+        path = nbp2d.choose_views(views, vscores, config.view_switch_cost)
+        T = len(path)
+        pick = lambda name: f[name][()][np.arange(T), path]
+        chosen = {"states": pick("states"), "weights": pick("weights"), "map": pick("map")}
+        posterior = f["posterior"][()]
+    X = chosen["map"].astype(float)
+    markers = markers2d_from_states(X)
+    out = run_dir / OUT_NAME
+    with artifacts.atomic_h5(out) as f:
+        artifacts.stamp(f, "nbp2d", cfg, inputs)
+        f.create_dataset("beliefs/states", data=chosen["states"])
+        f.create_dataset("beliefs/weights", data=chosen["weights"])
+        f.create_dataset("view_posterior", data=posterior)
+        f.create_dataset("view", data=views[np.arange(T), path].astype(np.int16))
+        f.create_dataset("map/X", data=X.astype(np.float32))
+        d = f.create_dataset("map/markers2d", data=markers.astype(np.float32))
+        d.attrs["names"] = json.dumps(list(MARKER_NAMES))
+        d.attrs["units"] = "px"
+        f.create_dataset("done", data=np.ones(T, bool))
+    written = [str(p) for p in write_figures(run_dir, video, states, chosen, figures or [])]
+    return {"out": str(out), "frames": T, "figures": written}
+
+
+# ---------------------------------------------------------------------- figures
+PART_COLOURS = [(60, 60, 230), (0, 200, 255), (230, 120, 40), (255, 200, 90), (40, 180, 40),
+                (140, 230, 120), (200, 60, 200), (240, 150, 240), (30, 120, 220),
+                (120, 180, 255)]
+
+
+def _draw_axes(img: np.ndarray, X: np.ndarray, thickness: int = 1) -> None:
+    """Draw part axes of states X (..., 10, 5) in their part colours."""
+    E = endpoints_from_states(X.reshape(-1, N_PARTS, 5))
+    for e in E:
+        for p in range(N_PARTS):
+            a, b = e[p]
+            if np.all(np.isfinite(e[p])):
+                cv2.line(img, tuple(int(round(x)) for x in a), tuple(int(round(x)) for x in b),
+                         PART_COLOURS[p], thickness, cv2.LINE_AA)
+
+
+def write_figures(run_dir: Path, video: Path, proposals: np.ndarray, chosen: dict,
+                  frames: list[int]) -> list[Path]:
+    """Fig. 2 for chosen frames: proposals | 100 belief samples per part | MAP."""
+    paths = []
+    if not frames:
+        return paths
+    bad = [t for t in frames if not 0 <= t < len(proposals)]
+    if bad:
+        raise InputError(f"--figures: frame {bad[0]} is outside 0..{len(proposals) - 1}")
+    for t, img in zip(frames, read_frames(video, frames)):
+        panels = [img.copy(), img.copy(), img.copy()]
+        _draw_axes(panels[0], proposals[t][:, :10].transpose(1, 0, 2).astype(float))
+        # 100 samples of each part's belief: particles resampled by their weights
+        rng = np.random.default_rng(t)
+        st, w = chosen["states"][t].astype(float), chosen["weights"][t].astype(float)
+        idx = np.stack([rng.choice(st.shape[1], size=st.shape[1], p=w[p] / w[p].sum())
+                        for p in range(N_PARTS)])
+        samples = st[np.arange(N_PARTS)[:, None], idx]                   # (10, N, 5)
+        _draw_axes(panels[1], samples.transpose(1, 0, 2))
+        _draw_axes(panels[2], chosen["map"][t][None].astype(float), thickness=3)
+        for p, title in zip(panels, ("proposals", "belief samples", "most likely")):
+            cv2.putText(p, title, (10, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (255, 255, 255), 2)
+        path = run_dir / "figures" / f"nbp2d_{t:05d}.png"
+        path.parent.mkdir(exist_ok=True)
+        cv2.imwrite(str(path), np.hstack(panels))
+        paths.append(path)
+    return paths
+
+
+def nbp2d_accuracy(run_dir: Path, truth_path: Path) -> dict:
+    """Mean 2D error (px) of ``map/markers2d`` against truth ``markers2d``."""
+    with h5py.File(Path(run_dir) / OUT_NAME, "r") as f:
+        est = f["map/markers2d"][()]
+    with h5py.File(truth_path, "r") as f:
+        gt = f["markers2d"][()]
+    if gt.shape != est.shape:
+        raise InputError(f"{truth_path}: markers2d has shape {gt.shape}, the run {est.shape}")
+    e = np.linalg.norm(est - gt, axis=-1)
+    return {"mean_px": float(e.mean()), "per_marker_px": dict(zip(MARKER_NAMES,
+                                                                  e.mean(0).tolist()))}

@@ -1,0 +1,196 @@
+"""Finding the person in 2D: PAMPAS on the view-based loose-limbed model (§4.3)
+with the occlusion-sensitive likelihood (§4.2).
+
+For each candidate view V the graph of Fig. 3(b) is solved with :func:`stages.nbp.pampas`:
+kinematic edges carry the learned conditionals psi^K(X_j | X_i, V); occlusion edges
+enter through the likelihood: the hidden binary occlusion variables of a part's
+pixels are marginalised by Monte Carlo, pairing every candidate state of part i
+with a state drawn from the current belief of each part that can occlude it
+(parts in front of it in V's depth order), whose pixels then carry no evidence
+about part i. The view posterior p(V | I) ∝ p(V) exp(score_V), with score_V the
+log joint probability of the view's most likely configuration.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import logsumexp
+
+from . import nbp
+from .body.skeleton import N_PARTS
+from .body.state2d import markers2d_from_states
+from .limbs2d import KINEMATIC_EDGES, N_VIEWS, LimbModel, wrap_angle
+from .proposals import part_log_likelihood
+
+
+@dataclass(frozen=True)
+class Nbp2dConfig:
+    """PAMPAS settings (the paper: 100 particles, 800-component messages, 5 iterations)."""
+
+    n_particles: int = 100
+    n_iter: int = 5
+    views: int = 3                 # views solved in full (the most promising first)
+    screen_particles: int = 40     # particles of the quick per-view screening run
+    screen_iter: int = 1
+    bandwidth: tuple = (3.0, 3.0, 0.08, 0.03, 0.05)   # proposal kernel (u, v, phi, rel s, f)
+    proposal_floor: float = -4.0   # log weight floor of weak proposals (relative to best)
+    effective_points: float = 15.0 # independent observations per part in phi(I | X_i)
+    view_switch_cost: float = 20.0 # per 45° bin between consecutive frames (Viterbi)
+    seed: int = 0
+
+
+@dataclass
+class FrameResult:
+    """One frame's inference for its ``k`` most promising views.
+
+    Attributes
+    ----------
+    views : ndarray of shape (k,)            the candidate views, best score first
+    scores : ndarray of shape (k,)           their joint scores (log p of the MAP)
+    states : ndarray of shape (k, 10, N, 5)  belief particles per view and part
+    weights : ndarray of shape (k, 10, N)    their normalised weights
+    map_states : ndarray of shape (k, 10, 5) the most likely sample per part
+    view_posterior : ndarray of shape (8,)   p(V | I) of this frame alone
+    """
+
+    views: np.ndarray
+    scores: np.ndarray
+    states: np.ndarray
+    weights: np.ndarray
+    map_states: np.ndarray
+    view_posterior: np.ndarray
+
+    @property
+    def markers2d(self) -> np.ndarray:
+        """The 15 markers (15, 2) of the best view's most likely pose."""
+        return markers2d_from_states(self.map_states[0])
+
+
+def make_proposals(states: np.ndarray, scores: np.ndarray, config: Nbp2dConfig) -> list:
+    """Kernel-density proposal distributions from the bottom-up proposals (10, K, 5)."""
+    out = []
+    for p in range(N_PARTS):
+        s = scores[p] - np.max(scores[p])
+        s = np.maximum(s, config.proposal_floor)
+        bw = np.array(config.bandwidth, float)
+        bw[3] = bw[3] * np.median(states[p, :, 3])          # relative scale bandwidth
+        out.append(nbp.Proposal(states[p], s, bw))
+    return out
+
+
+def _graph(model: LimbModel, view: int) -> nbp.Graph:
+    edges = {}
+    for a, b in KINEMATIC_EDGES:
+        edges[(a, b)] = model.conditional(view, a, b)
+        edges[(b, a)] = model.conditional(view, b, a)
+    return nbp.Graph(N_PARTS, edges)
+
+
+def _likelihood(features, model: LimbModel, view: int, colour_model, rng,
+                effective_points: float | None = None):
+    """log phi(I | X_i) with occlusion by the current beliefs of the parts in front."""
+    def loglik(part: int, X: np.ndarray, beliefs) -> np.ndarray:
+        X = X.copy()
+        X[:, 2] = wrap_angle(X[:, 2])
+        X[:, 3] = np.maximum(X[:, 3], 1e-3)
+        X[:, 4] = np.clip(X[:, 4], 0.0, 1.2)
+        occ = model.occluders(view, part) if beliefs is not None else []
+        if not occ:
+            return part_log_likelihood(features, X, part, colour_model=colour_model,
+                                       effective_points=effective_points)
+        draws = np.stack([beliefs[o].x[rng.choice(len(beliefs[o].x), size=len(X),
+                                                  p=beliefs[o].weights)] for o in occ], 1)
+        return part_log_likelihood(features, X, part, draws, occ, colour_model,
+                                   effective_points)
+    return loglik
+
+
+def joint_score(model: LimbModel, view: int, X: np.ndarray, loglik) -> float:
+    """log of the unnormalised joint p(X | I, V) of one configuration X (10, 5):
+    sum of log phi and the log kinematic conditionals (parent to child)."""
+    s = sum(float(loglik(p, X[p:p + 1], None)[0]) for p in range(N_PARTS))
+    for a, b in KINEMATIC_EDGES:
+        s += float(model.conditional(view, a, b).log_density(X[a:a + 1], X[b:b + 1])[0, 0])
+    return s + float(np.log(model.view_prior[view]))
+
+
+def _solve_view(features, proposals, model, view, colour_model, n_particles, n_iter, rng,
+                effective_points=None):
+    loglik = _likelihood(features, model, view, colour_model, rng, effective_points)
+    res = nbp.pampas(_graph(model, view), proposals, loglik, n_particles, n_iter, rng)
+    X = np.stack([b.best() for b in res.beliefs])
+    X[:, 2] = wrap_angle(X[:, 2])
+    return res, X, joint_score(model, view, X, loglik)
+
+
+def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbModel,
+                config: Nbp2dConfig, rng: np.random.Generator,
+                colour_model=None) -> FrameResult:
+    """PAMPAS for one frame.
+
+    Every view is first screened with a short, small run; the ``config.views`` best
+    are solved in full; the view posterior comes from their joint scores.
+
+    Parameters
+    ----------
+    features : stages.features.Features of the frame
+    states : ndarray of shape (10, K, 5), scores : ndarray of shape (10, K)
+        The frame's bottom-up proposals (§4.1).
+    """
+    proposals = make_proposals(states, scores, config)
+    ep = config.effective_points
+    screen = np.array([_solve_view(features, proposals, model, v, colour_model,
+                                   config.screen_particles, config.screen_iter, rng, ep)[2]
+                       for v in range(N_VIEWS)])
+    chosen = np.argsort(-screen)[:config.views]
+    full = {int(v): _solve_view(features, proposals, model, int(v), colour_model,
+                                config.n_particles, config.n_iter, rng, ep) for v in chosen}
+    order = sorted(full, key=lambda v: -full[v][2])
+    scores_v = np.full(N_VIEWS, -np.inf)
+    for v in order:
+        scores_v[v] = full[v][2]
+    post = np.exp(scores_v - logsumexp(scores_v))
+    n = config.n_particles
+
+    def top(res):
+        st = np.stack([b.x[:n] for b in res.beliefs])
+        w = np.stack([np.exp(b.log_w[:n] - logsumexp(b.log_w[:n])) for b in res.beliefs])
+        return st, w
+
+    tops = [top(full[v][0]) for v in order]
+    return FrameResult(views=np.array(order), scores=np.array([full[v][2] for v in order]),
+                       states=np.stack([t[0] for t in tops]),
+                       weights=np.stack([t[1] for t in tops]),
+                       map_states=np.stack([full[v][1] for v in order]), view_posterior=post)
+
+
+def choose_views(views: np.ndarray, scores: np.ndarray, switch_cost: float) -> np.ndarray:
+    """The most probable sequence of views over a video (Viterbi).
+
+    Each frame t offers candidate views ``views[t]`` (k,) with scores ``scores[t]``
+    (log p of their most likely configuration); moving between views costs
+    ``switch_cost`` per 45° bin (a person turns smoothly).
+
+    Parameters
+    ----------
+    views, scores : ndarray of shape (T, k)
+
+    Returns
+    -------
+    ndarray of shape (T,): the chosen candidate index per frame.
+    """
+    T, k = views.shape
+    d = np.abs(views[:-1, :, None] - views[1:, None, :]) % N_VIEWS
+    d = np.minimum(d, N_VIEWS - d)                                     # (T-1, k, k)
+    acc = scores[0].astype(float).copy()
+    back = np.zeros((T, k), int)
+    for t in range(1, T):
+        cand = acc[:, None] - switch_cost * d[t - 1]
+        back[t] = np.argmax(cand, axis=0)
+        acc = cand[back[t], np.arange(k)] + scores[t]
+    path = np.zeros(T, int)
+    path[-1] = int(np.argmax(acc))
+    for t in range(T - 1, 0, -1):
+        path[t - 1] = back[t, path[t]]
+    return path

@@ -1,0 +1,67 @@
+"""nbp2d: the view sequence against brute force, and a small run through the CLI."""
+import itertools
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+import pytest
+from typer.testing import CliRunner
+
+from monopose_cli.app import app
+from stages.nbp2d import choose_views
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
+runner = CliRunner()
+
+
+def test_choose_views_is_the_brute_force_optimum():
+    rng = np.random.default_rng(0)
+    T, k, cost = 5, 3, 2.5
+    views = rng.integers(0, 8, (T, k))
+    scores = rng.normal(0, 3, (T, k))
+
+    def total(path):
+        s = sum(scores[t, c] for t, c in enumerate(path))
+        for t in range(1, T):
+            d = abs(int(views[t, path[t]]) - int(views[t - 1, path[t - 1]])) % 8
+            s -= cost * min(d, 8 - d)
+        return s
+
+    best = max(itertools.product(range(k), repeat=T), key=total)
+    got = choose_views(views, scores, cost)
+    assert total(tuple(got)) == pytest.approx(total(best))
+
+
+def test_nbp2d_run_through_the_cli(tmp_path):
+    seq, run = tmp_path / "seq", tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "monopose_cli", "render", "--clip",
+                        "walker/turn_left1", "--fps", "4", "--out", str(seq)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    r = runner.invoke(app, ["proposals", str(seq / "video.avi"), "--camera",
+                            str(seq / "camera.json"), "--background",
+                            str(seq / "background.png"), "--out", str(run), "--quiet",
+                            "--jobs", "1"])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["train-limbs", "--config", str(ROOT / "configs" / "tiny.toml"),
+                            "--mocap", str(tmp_path / "mocap.h5"), "--out",
+                            str(tmp_path / "body2d.h5")])
+    assert r.exit_code == 0, r.output
+    r = runner.invoke(app, ["nbp2d", str(run), "--model", str(tmp_path / "body2d.h5"),
+                            "--particles", "20", "--iterations", "2", "--views", "1",
+                            "--jobs", "1", "--quiet", "--figures", "1",
+                            "--truth", str(seq / "truth.h5")])
+    assert r.exit_code == 0, r.output
+    with h5py.File(run / "nbp2d.h5") as f, h5py.File(seq / "truth.h5") as g:
+        T = len(g["markers2d"])
+        assert f["map/markers2d"].shape == (T, 15, 2)
+        assert f["beliefs/states"].shape == (T, 10, 20, 5)
+        assert f["view_posterior"].shape == (T, 8)
+        np.testing.assert_allclose(f["beliefs/weights"][()].sum(-1), 1, rtol=1e-4)
+        assert f["done"][()].all() and f.attrs["stage"] == "nbp2d"
+        err = np.linalg.norm(f["map/markers2d"][()] - g["markers2d"][()], axis=-1).mean()
+    # a tiny model and few particles: not accurate, but on the person, not anywhere
+    assert err < 80, err
+    assert (run / "figures" / "nbp2d_00001.png").stat().st_size > 10000
+    assert "2D error of map/markers2d" in r.output
