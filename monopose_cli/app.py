@@ -168,7 +168,7 @@ def nbp2d_cmd(run: Path = typer.Argument(..., help="A run folder with proposals.
                                             help="Particles per belief."),
               iterations: int = typer.Option(5, "--iterations", min=1,
                                              help="PAMPAS iterations."),
-              views: int = typer.Option(3, "--views", min=1, max=8,
+              views: int = typer.Option(2, "--views", min=1, max=8,
                                         help="Views solved in full per frame."),
               figures: Optional[str] = typer.Option(None, "--figures",
                                                     help="Frames for Fig. 2 PNGs, e.g. 0,10."),

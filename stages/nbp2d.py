@@ -30,9 +30,9 @@ class Nbp2dConfig:
 
     n_particles: int = 100
     n_iter: int = 5
-    views: int = 3                 # views solved in full (the most promising first)
-    screen_particles: int = 40     # particles of the quick per-view screening run
-    screen_iter: int = 1
+    views: int = 2                 # views solved in full (the most promising first)
+    screen_particles: int = 60     # particles of the per-view screening run
+    screen_iter: int = 3
     bandwidth: tuple = (3.0, 3.0, 0.08, 0.03, 0.05)   # proposal kernel (u, v, phi, rel s, f)
     proposal_floor: float = -4.0   # log weight floor of weak proposals (relative to best)
     effective_points: float = 15.0 # independent observations per part in phi(I | X_i)
