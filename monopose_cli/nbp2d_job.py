@@ -70,7 +70,7 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         raise InputError(f"{run_dir / 'proposals.h5'}: {len(states)} frames but the video "
                          f"has {info.n_frames}")
     model, model_cfg = artifacts.load_limb_model(model_path)
-    k, n = config.views, config.n_particles
+    k, n = 2 * config.views, config.n_particles     # each view and its mirror
     cfg = {"nbp2d": dataclasses.asdict(config), "model_action": model_cfg.get("action")}
     inputs = prop_hash + artifacts.file_hash(model_path)
     task = Nbp2dTask(video, background, camera, model, config, states, scores)
@@ -82,7 +82,8 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         jobs=jobs, progress=progress, force=force)
     with h5py.File(frames_path, "r") as f:
         views, vscores = f["views"][()].astype(int), f["scores"][()]
-        path = nbp2d.choose_views(views, vscores, config.view_switch_cost)
+        path = nbp2d.choose_views(views, vscores, config.view_switch_cost,
+                                  f["map"][()].astype(float), config.motion_px)
         T = len(path)
         pick = lambda name: f[name][()][np.arange(T), path]
         chosen = {"states": pick("states"), "weights": pick("weights"), "map": pick("map")}

@@ -18,7 +18,7 @@ import numpy as np
 from scipy.special import logsumexp
 
 from . import nbp
-from .body.skeleton import N_PARTS
+from .body.skeleton import N_PARTS, PART_MIRROR
 from .body.state2d import markers2d_from_states
 from .limbs2d import KINEMATIC_EDGES, N_VIEWS, LimbModel, wrap_angle
 from .proposals import part_log_likelihood
@@ -37,6 +37,7 @@ class Nbp2dConfig:
     proposal_floor: float = -4.0   # log weight floor of weak proposals (relative to best)
     effective_points: float = 15.0 # independent observations per part in phi(I | X_i)
     view_switch_cost: float = 20.0 # per 45° bin between consecutive frames (Viterbi)
+    motion_px: float = 8.0         # typical motion of a part's centre between frames
     seed: int = 0
 
 
@@ -146,11 +147,6 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
     chosen = np.argsort(-screen)[:config.views]
     full = {int(v): _solve_view(features, proposals, model, int(v), colour_model,
                                 config.n_particles, config.n_iter, rng, ep) for v in chosen}
-    order = sorted(full, key=lambda v: -full[v][2])
-    scores_v = np.full(N_VIEWS, -np.inf)
-    for v in order:
-        scores_v[v] = full[v][2]
-    post = np.exp(scores_v - logsumexp(scores_v))
     n = config.n_particles
 
     def top(res):
@@ -158,19 +154,39 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
         w = np.stack([np.exp(b.log_w[:n] - logsumexp(b.log_w[:n])) for b in res.beliefs])
         return st, w
 
-    tops = [top(full[v][0]) for v in order]
-    return FrameResult(views=np.array(order), scores=np.array([full[v][2] for v in order]),
-                       states=np.stack([t[0] for t in tops]),
-                       weights=np.stack([t[1] for t in tops]),
-                       map_states=np.stack([full[v][1] for v in order]), view_posterior=post)
+    # every solved view and its mirror interpretation: the same 2D configuration with
+    # left and right parts exchanged, seen from the mirrored view (silhouettes alone
+    # hardly tell them apart; the video's continuity will choose, see choose_views)
+    cands = []
+    for v, (res, X, score) in full.items():
+        st, w = top(res)
+        cands.append((v, score, st, w, X))
+        vm = (N_VIEWS - v) % N_VIEWS
+        Xm = X[list(PART_MIRROR)]
+        loglik = _likelihood(features, model, vm, colour_model, rng, ep)
+        cands.append((vm, joint_score(model, vm, Xm, loglik), st[list(PART_MIRROR)],
+                      w[list(PART_MIRROR)], Xm))
+    cands.sort(key=lambda c: -c[1])
+    scores_v = np.full(N_VIEWS, -np.inf)
+    for v, score, *_ in cands:
+        scores_v[v] = max(scores_v[v], score)
+    post = np.exp(scores_v - logsumexp(scores_v))
+    return FrameResult(views=np.array([c[0] for c in cands]),
+                       scores=np.array([c[1] for c in cands]),
+                       states=np.stack([c[2] for c in cands]),
+                       weights=np.stack([c[3] for c in cands]),
+                       map_states=np.stack([c[4] for c in cands]), view_posterior=post)
 
 
-def choose_views(views: np.ndarray, scores: np.ndarray, switch_cost: float) -> np.ndarray:
-    """The most probable sequence of views over a video (Viterbi).
+def choose_views(views: np.ndarray, scores: np.ndarray, switch_cost: float,
+                 maps: np.ndarray | None = None, motion_px: float | None = None) -> np.ndarray:
+    """The most probable sequence of candidate interpretations over a video (Viterbi).
 
-    Each frame t offers candidate views ``views[t]`` (k,) with scores ``scores[t]``
-    (log p of their most likely configuration); moving between views costs
-    ``switch_cost`` per 45° bin (a person turns smoothly).
+    Each frame t offers candidates (views ``views[t]`` (k,) with scores ``scores[t]``,
+    log p of their most likely configuration). Moving between views costs
+    ``switch_cost`` per 45° bin (a person turns smoothly); with ``maps`` (T, k, 10, 5)
+    the parts' centres moving by d pixels between frames also cost
+    sum d^2 / (2 motion_px^2) (parts keep their identity from frame to frame).
 
     Parameters
     ----------
@@ -183,10 +199,15 @@ def choose_views(views: np.ndarray, scores: np.ndarray, switch_cost: float) -> n
     T, k = views.shape
     d = np.abs(views[:-1, :, None] - views[1:, None, :]) % N_VIEWS
     d = np.minimum(d, N_VIEWS - d)                                     # (T-1, k, k)
+    trans = switch_cost * d.astype(float)
+    if maps is not None and motion_px:
+        c = maps[..., :2]                                              # (T, k, 10, 2)
+        move = np.sum((c[:-1, :, None] - c[1:, None, :]) ** 2, axis=(-1, -2))
+        trans = trans + move / (2 * motion_px ** 2)
     acc = scores[0].astype(float).copy()
     back = np.zeros((T, k), int)
     for t in range(1, T):
-        cand = acc[:, None] - switch_cost * d[t - 1]
+        cand = acc[:, None] - trans[t - 1]
         back[t] = np.argmax(cand, axis=0)
         acc = cand[back[t], np.arange(k)] + scores[t]
     path = np.zeros(T, int)
