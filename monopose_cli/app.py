@@ -202,17 +202,43 @@ def _parse_list(text: str, kind, name: str) -> tuple:
 
 
 @app.command("predict-moe")
-def predict_moe(input: Path = typer.Argument(..., help="HDF5 with 2D states 'X' (T x 10 x 5), "
+def predict_moe(input: Path = typer.Argument(..., help="A run folder with nbp2d.h5, or an "
+                                             "HDF5 file with 2D states 'X' (T x 10 x 5), "
                                              "e.g. a truth.h5."),
-                model: Path = typer.Option(..., "--model", "-m", help="A train-moe model."),
-                camera: Path = typer.Option(..., "--camera", "-c", help="camera.json."),
-                out: Path = typer.Option(Path("moe.h5"), "--out", "-o"),
+                model: Path = typer.Option(Path("build/models/walking.h5"), "--model", "-m",
+                                           help="A train-moe model."),
+                camera: Optional[Path] = typer.Option(None, "--camera", "-c",
+                                                      help="camera.json (for a file of X; "
+                                                           "a run folder knows its camera)."),
+                out: Optional[Path] = typer.Option(None, "--out", "-o",
+                                                   help="Default RUN/moe.h5 or moe.h5."),
                 samples: int = typer.Option(100, "--samples", min=1,
-                                            help="Samples of p(Y|X) per frame."),
-                seed: int = typer.Option(0, "--seed")):
-    """Map a file of 2D poses to 3D: the expected pose E[Y|X] and samples of p(Y|X)."""
-    from . import jobs
-    r = jobs.predict_moe(input, model, camera, out, samples, seed)
+                                            help="Samples of p(Y|X) per frame (file mode)."),
+                poses_2d: int = typer.Option(10, "--poses-2d", min=1,
+                                             help="2D poses drawn from the beliefs per frame "
+                                                  "(run mode)."),
+                per_pose: int = typer.Option(5, "--per-pose", min=1,
+                                             help="Samples of p(Y|X) per 2D pose (run mode)."),
+                seed: int = typer.Option(0, "--seed"),
+                jobs: int = typer.Option(-1, "--jobs", "-j", help="Workers (-1: all cores)."),
+                force: bool = typer.Option(False, "--force", help="Recompute every frame."),
+                quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar.")):
+    """Map 2D poses to 3D (§5). On a run folder: for every frame, samples of
+    p(Y|X) = p(Xi|X) p(Gamma|X) p(theta|X) with X drawn from the 2D beliefs of
+    RUN/nbp2d.h5 (and their left/right-exchanged readings), placed in the world with
+    the camera, and E[Y|X] of the most likely 2D pose -> RUN/moe.h5. On a file of
+    2D states X: E[Y|X] and samples for each."""
+    from . import jobs as jobs_mod
+    if input.is_dir():
+        from .moe_job import MoeRunConfig, run_predict_moe
+        cfg = MoeRunConfig(poses_2d=poses_2d, per_pose=per_pose, seed=seed)
+        _check_jobs(jobs)
+        r = run_predict_moe(input, model, cfg, jobs, force, not quiet)
+        typer.echo(f"wrote {r['out']}: {r['frames']} frames, {r['samples']} proposals each")
+        return
+    if camera is None:
+        raise MonoposeError("--camera: needed for a file of 2D states")
+    r = jobs_mod.predict_moe(input, model, camera, out or Path("moe.h5"), samples, seed)
     typer.echo(f"wrote {r['out']}: {r['frames']} frames, {r['samples']} samples each")
     if "truth" in r:
         t = r["truth"]
@@ -220,10 +246,21 @@ def predict_moe(input: Path = typer.Argument(..., help="HDF5 with 2D states 'X' 
                    f"{t['rel_mm']:.1f} mm pelvis-relative, {t['pa_mm']:.1f} mm Procrustes")
 
 
+def _check_jobs(jobs: int) -> None:
+    if jobs == 0 or jobs < -1:
+        raise MonoposeError(f"--jobs: must be -1 or a positive number, got {jobs}")
+
+
 from . import proposals_cmd  # noqa: E402
 proposals_cmd.register(app)
 from . import render_cmd  # noqa: E402
 render_cmd.register(app)
+from . import pipeline_cmd  # noqa: E402
+pipeline_cmd.register(app)
+from . import export_cmd  # noqa: E402
+export_cmd.register(app)
+from . import eval_cmd  # noqa: E402
+eval_cmd.register(app)
 def main() -> None:
     """Entry point: run the app, turning library errors into one line and exit 2."""
     try:

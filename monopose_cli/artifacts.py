@@ -117,16 +117,24 @@ def _read_moe(g: h5py.Group) -> MixtureOfExperts:
 
 
 def save_predictor(path: Path | str, predictor: PosePredictor, config: dict,
-                   inputs_hash: str, extra: dict | None = None) -> None:
-    """``models/ACTION.h5``: both MoEs, the feature options and the config."""
+                   inputs_hash: str, extra: dict | None = None,
+                   temporal_rates: np.ndarray | None = None) -> None:
+    """``models/ACTION.h5``: both MoEs, the feature options, the config and the train
+    clips' rates of change per pose coordinate (the tracker's Sigma_T, §6)."""
     with atomic_h5(path) as f:
         stamp(f, "train-moe", config, inputs_hash)
         f.attrs["kind"] = "pose-predictor"
         f.attrs["part_scale"] = bool(predictor.part_scale)
+        if predictor.ground_height is not None:
+            f.attrs["ground_height"] = float(predictor.ground_height)
+        f.attrs["ground_weight"] = float(predictor.ground_weight)
         for k, v in (extra or {}).items():
             f.attrs[k] = v
         _write_moe(f.create_group("theta"), predictor.theta_model)
         _write_moe(f.create_group("gamma"), predictor.gamma_model)
+        if temporal_rates is not None:
+            d = f.create_dataset("temporal_rates", data=np.asarray(temporal_rates, float))
+            d.attrs["units"] = "pose units per second (RMS of frame-to-frame change)"
 
 
 def load_predictor(path: Path | str) -> tuple[PosePredictor, dict]:
@@ -135,11 +143,23 @@ def load_predictor(path: Path | str) -> tuple[PosePredictor, dict]:
         if f.attrs.get("kind") != "pose-predictor" or "theta" not in f or "gamma" not in f:
             raise InputError(f"{path}: not a monopose MoE model")
         try:
+            gh = f.attrs.get("ground_height")
             pred = PosePredictor(_read_moe(f["theta"]), _read_moe(f["gamma"]),
-                                 bool(f.attrs["part_scale"]))
+                                 bool(f.attrs["part_scale"]),
+                                 None if gh is None else float(gh),
+                                 float(f.attrs.get("ground_weight", 0.0)))
         except (KeyError, ValueError, TypeError) as exc:
             raise InputError(f"{path}: damaged MoE model ({exc})") from None
         return pred, json.loads(f.attrs["config"])
+
+
+def load_temporal_rates(path: Path | str) -> np.ndarray:
+    """The train clips' rates of change (47,) stored with a MoE model."""
+    with open_artifact(path, "train-moe") as f:
+        if "temporal_rates" not in f or f["temporal_rates"].shape != (47,):
+            raise InputError(f"{path}: the model has no temporal rates for tracking; "
+                             f"retrain it with `monopose train-moe`")
+        return f["temporal_rates"][()]
 
 
 # ------------------------------------------------------------ 2D limb model

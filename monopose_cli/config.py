@@ -11,8 +11,11 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from stages.chamfer import ChamferConfig
 from stages.errors import ConfigError
-from stages.lift3d import ViewSampling
+from stages.lift3d import BeliefSampling, ViewSampling
+from stages.nbp2d import Nbp2dConfig
+from stages.track3d import TrackConfig
 from stages.mocap import ACTIONS
 
 if sys.version_info >= (3, 11):
@@ -34,6 +37,7 @@ class MoeConfig:
     max_iter: int = 60
     seed: int = 0
     part_scale: bool = False
+    ground_weight: float = 3.0   # feet-on-the-ground equation of the depth solve (0: off)
 
 
 @dataclass(frozen=True)
@@ -81,6 +85,10 @@ class ActionConfig:
     eval: EvalConfig = field(default_factory=EvalConfig)
     sweep: SweepConfig = field(default_factory=SweepConfig)
     limbs: LimbsConfig = field(default_factory=LimbsConfig)
+    nbp2d: Nbp2dConfig = field(default_factory=Nbp2dConfig)
+    predict: BeliefSampling = field(default_factory=BeliefSampling)
+    track: TrackConfig = field(default_factory=TrackConfig)
+    chamfer: ChamferConfig = field(default_factory=ChamferConfig)
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -98,7 +106,8 @@ def config_hash(d: dict) -> str:
 
 
 _SECTIONS = {"views": ViewSampling, "moe": MoeConfig, "eval": EvalConfig, "sweep": SweepConfig,
-             "limbs": LimbsConfig}
+             "limbs": LimbsConfig, "nbp2d": Nbp2dConfig, "predict": BeliefSampling,
+             "track": TrackConfig, "chamfer": ChamferConfig}
 
 
 def _coerce(cls, section: str, key: str, value, default, source: str):
@@ -158,6 +167,7 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.moe.theta_ridge >= 0, "moe.theta_ridge", "must be >= 0"),
         (cfg.moe.gamma_ridge >= 0, "moe.gamma_ridge", "must be >= 0"),
         (cfg.moe.max_iter >= 1, "moe.max_iter", "must be >= 1"),
+        (cfg.moe.ground_weight >= 0, "moe.ground_weight", "must be >= 0"),
         (cfg.eval.azimuths >= 1, "eval.azimuths", "must be >= 1"),
         (-89 <= cfg.eval.elevation_deg <= 89, "eval.elevation_deg", "must be within -89..89"),
         (cfg.eval.distance_m > 0, "eval.distance_m", "must be > 0"),
@@ -171,6 +181,28 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.limbs.views_per_pose >= 1, "limbs.views_per_pose", "must be >= 1"),
         (1 <= cfg.limbs.components <= 50, "limbs.components", "must be 1..50"),
         (0 <= cfg.limbs.overlap_fraction <= 1, "limbs.overlap_fraction", "must be 0..1"),
+        (cfg.nbp2d.n_particles >= 10, "nbp2d.n_particles", "must be >= 10"),
+        (cfg.nbp2d.n_iter >= 1, "nbp2d.n_iter", "must be >= 1"),
+        (1 <= cfg.nbp2d.views <= 8, "nbp2d.views", "must be 1..8"),
+        (len(cfg.nbp2d.bandwidth) == 5 and min(cfg.nbp2d.bandwidth) > 0, "nbp2d.bandwidth",
+         "must be 5 positive numbers (u, v, phi, s, f)"),
+        (cfg.predict.poses_2d >= 1, "predict.poses_2d", "must be >= 1"),
+        (cfg.predict.train_noise_px >= 0, "predict.train_noise_px", "must be >= 0"),
+        (cfg.views.noise_px >= 0, "views.noise_px", "must be >= 0"),
+        (cfg.predict.per_pose >= 1, "predict.per_pose", "must be >= 1"),
+        (cfg.track.n_particles >= 10, "track.n_particles", "must be >= 10"),
+        (cfg.track.temporal_scale > 0, "track.temporal_scale", "must be > 0"),
+        (cfg.track.proposal_bandwidth > 0, "track.proposal_bandwidth", "must be > 0"),
+        (cfg.track.min_std > 0, "track.min_std", "must be > 0"),
+        (cfg.track.estimate in ("mean", "map"), "track.estimate", "must be 'mean' or 'map'"),
+        (cfg.track.ground_sigma_m >= 0, "track.ground_sigma_m", "must be >= 0"),
+        (cfg.chamfer.truncate_px > 0, "chamfer.truncate_px", "must be > 0"),
+        (cfg.chamfer.sigma_px > 0, "chamfer.sigma_px", "must be > 0"),
+        (0 < cfg.chamfer.fg_threshold < 1, "chamfer.fg_threshold", "must be within 0..1"),
+        (min(cfg.chamfer.silhouette_weight, cfg.chamfer.coverage_weight,
+             cfg.chamfer.edge_weight) >= 0, "chamfer.*_weight", "must be >= 0"),
+        (cfg.chamfer.along >= 1 and cfg.chamfer.across >= 1, "chamfer.along/across",
+         "must be >= 1"),
     ]
     for ok, key, msg in checks:
         if not ok:

@@ -80,10 +80,15 @@ def train_moe(cfg: ActionConfig, mocap_path: Path, out: Path) -> dict:
     for w in caught:
         say(f"train-moe: warning: {w.message} (raise moe.max_iter to run EM longer)")
     seconds = time.perf_counter() - t0
+    from stages.track3d import temporal_rates
+    rates = temporal_rates([c.Y for c in clips], [c.fps for c in clips])
+    predictor.ground_height = lift3d.lowest_ankle_height(poses)
+    predictor.ground_weight = m.ground_weight
     artifacts.save_predictor(out, predictor, cfg.to_dict(),
                              artifacts.file_hash(mocap_path),
                              extra={"action": cfg.action, "train_seconds": seconds,
-                                    "train_clips": json.dumps([c.name for c in clips])})
+                                    "train_clips": json.dumps([c.name for c in clips])},
+                             temporal_rates=rates)
     return {"action": cfg.action, "pairs": len(pairs.features), "seconds": seconds,
             "theta_iterations": predictor.theta_model.n_iter_,
             "gamma_iterations": predictor.gamma_model.n_iter_, "out": str(out)}
@@ -137,6 +142,7 @@ def _config_from_dict(d: dict) -> ActionConfig:
                         moe=conv(MoeConfig, d["moe"]), eval=conv(EvalConfig, d["eval"]),
                         sweep=conv(SweepConfig, d["sweep"]),
                         limbs=conv(LimbsConfig, d.get("limbs", {})))
+    # (the inference sections are not needed to rebuild a model's training config)
 
 
 # ---------------------------------------------------------------- train-limbs

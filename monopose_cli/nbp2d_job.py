@@ -21,7 +21,7 @@ from stages.limbs2d import LimbModel
 
 from . import artifacts
 from .proposals_job import read_frames, read_run_inputs
-from .runner import frame_rng, run_per_frame
+from .runner import frame_rng, run_per_frame, up_to_date
 
 FRAMES_NAME = "nbp2d_views.h5"
 OUT_NAME = "nbp2d.h5"
@@ -74,6 +74,14 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
     cfg = {"nbp2d": dataclasses.asdict(config), "model_action": model_cfg.get("action")}
     inputs = prop_hash + artifacts.file_hash(model_path)
     task = Nbp2dTask(video, background, camera, model, config, states, scores)
+    out = run_dir / OUT_NAME
+    if not force and up_to_date(out, "nbp2d", cfg, inputs, info.n_frames) and \
+            up_to_date(run_dir / FRAMES_NAME, "nbp2d-views", cfg, inputs, info.n_frames):
+        with h5py.File(out, "r") as f:
+            chosen = {"states": f["beliefs/states"][()], "weights": f["beliefs/weights"][()],
+                      "map": f["map/X"][()]}
+        written = [str(p) for p in write_figures(run_dir, video, states, chosen, figures or [])]
+        return {"out": str(out), "frames": info.n_frames, "figures": written, "cached": True}
     frames_path = run_per_frame(
         run_dir / FRAMES_NAME, "nbp2d-views", cfg, inputs, info.n_frames, task,
         {"views": ((k,), np.int16), "scores": ((k,), np.float64),
@@ -90,7 +98,6 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         posterior = f["posterior"][()]
     X = chosen["map"].astype(float)
     markers = markers2d_from_states(X)
-    out = run_dir / OUT_NAME
     with artifacts.atomic_h5(out) as f:
         artifacts.stamp(f, "nbp2d", cfg, inputs)
         f.create_dataset("beliefs/states", data=chosen["states"])
@@ -103,7 +110,15 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         d.attrs["units"] = "px"
         f.create_dataset("done", data=np.ones(T, bool))
     written = [str(p) for p in write_figures(run_dir, video, states, chosen, figures or [])]
-    return {"out": str(out), "frames": T, "figures": written}
+    return {"out": str(out), "frames": T, "figures": written, "cached": False}
+
+    try:
+        with h5py.File(path, "r") as f:
+            return (f.attrs.get("stage") == stage and f.attrs.get("inputs_hash") == inputs
+                    and f.attrs.get("config_hash") == config_hash(cfg)
+                    and len(f["done"]) == n_frames and bool(f["done"][()].all()))
+    except (OSError, KeyError):
+        return False
 
 
 # ---------------------------------------------------------------------- figures

@@ -37,12 +37,14 @@ OUT_NAME = "proposals.h5"
 # ---------------------------------------------------------------------- inputs
 @dataclass(frozen=True)
 class VideoInfo:
-    """What the checks found out about a video: frames and size."""
+    """What the checks found out about a video: frames, size and frame rate (0 when the
+    file does not say)."""
 
     path: Path
     n_frames: int
     width: int
     height: int
+    fps: float = 0.0
 
 
 def probe_video(path: Path, camera: Camera, max_sample: int = 25
@@ -69,13 +71,15 @@ def probe_video(path: Path, camera: Camera, max_sample: int = 25
         if (w, h) != (camera.width, camera.height):
             raise InputError(f"{path}: frames are {w}x{h} but the camera is "
                              f"{camera.width}x{camera.height}")
+        fps = float(cap.get(cv2.CAP_PROP_FPS) or 0.0)
         n = 1
         while cap.grab():
             n += 1
     finally:
         cap.release()
     idx = np.unique(np.linspace(0, n - 1, min(n, max_sample)).round().astype(int))
-    return VideoInfo(path, n, w, h), read_frames(path, idx.tolist())
+    fps = fps if np.isfinite(fps) and 0 < fps <= 1000 else 0.0
+    return VideoInfo(path, n, w, h, fps), read_frames(path, idx.tolist())
 
 
 def read_frames(path: Path, frames: list[int]) -> np.ndarray:

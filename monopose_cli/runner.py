@@ -64,6 +64,22 @@ def _matches(path: Path, stage: str, chash: str, inputs_hash: str) -> bool | Non
         return None
 
 
+def up_to_date(path: Path, stage: str, config: dict, inputs_hash: str,
+               n_frames: int | None = None) -> bool:
+    """Whether ``path`` is a complete artifact of this stage, config and inputs (every
+    frame done), so a whole-artifact stage can reuse it."""
+    if not Path(path).is_file():
+        return False
+    try:
+        with h5py.File(path, "r") as f:
+            done = f["done"][()]
+            return (f.attrs.get("stage") == stage and f.attrs.get("inputs_hash") == inputs_hash
+                    and f.attrs.get("config_hash") == config_hash(config)
+                    and (n_frames is None or len(done) == n_frames) and bool(done.all()))
+    except (OSError, KeyError):
+        return False
+
+
 def _complete(path: Path, n_frames: int, datasets: dict) -> bool:
     with h5py.File(path, "r") as f:
         done = f["done"][()]
@@ -72,20 +88,22 @@ def _complete(path: Path, n_frames: int, datasets: dict) -> bool:
 
 
 def _create_partial(path: Path, stage: str, config: dict, inputs_hash: str, n_frames: int,
-                    datasets: dict) -> None:
+                    datasets: dict, attrs: dict | None = None) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with h5py.File(path, "w") as f:
         stamp(f, stage, config, inputs_hash)
         for name, (shape, dtype) in datasets.items():
             f.create_dataset(name, shape=(n_frames, *shape), dtype=np.dtype(dtype),
                              chunks=(1, *shape) if n_frames else None)
+            f[name].attrs.update((attrs or {}).get(name, {}))
         f.create_dataset("done", data=np.zeros(n_frames, bool))
 
 
 def run_per_frame(out: Path, stage: str, config: dict, inputs_hash: str, n_frames: int,
                   compute: Callable[[list[int]], dict[str, np.ndarray]],
                   datasets: dict[str, tuple[tuple, np.dtype]], jobs: int = -1,
-                  chunk: int = 8, progress: bool = True, force: bool = False) -> Path:
+                  chunk: int = 8, progress: bool = True, force: bool = False,
+                  attrs: dict | None = None) -> Path:
     """Compute the per-frame datasets of an artifact, resumably and in parallel.
 
     Parameters
@@ -113,6 +131,8 @@ def run_per_frame(out: Path, stage: str, config: dict, inputs_hash: str, n_frame
         A tqdm progress bar on stderr.
     force : bool
         Recompute everything.
+    attrs : dict of name -> dict, optional
+        Attributes of the datasets (e.g. marker names and units).
 
     Returns
     -------
@@ -138,7 +158,7 @@ def run_per_frame(out: Path, stage: str, config: dict, inputs_hash: str, n_frame
         if fresh:
             _say(f"{part}: partial results of another config or inputs; starting over")
     if fresh:
-        _create_partial(part, stage, config, inputs_hash, n_frames, datasets)
+        _create_partial(part, stage, config, inputs_hash, n_frames, datasets, attrs)
     with h5py.File(part, "r+") as f:
         todo = np.flatnonzero(~f["done"][()])
         if len(todo) < n_frames and len(todo):

@@ -26,7 +26,7 @@ import numpy as np
 
 from .body import quaternion as quat
 from .body.camera import Camera, look_at_rotation
-from .body.skeleton import (GAMMA, N_PARTS, PART_LENGTHS, THETA, XI, Y_DIM,
+from .body.skeleton import (GAMMA, MARKER_INDEX, N_PARTS, PART_LENGTHS, THETA, XI, Y_DIM,
                             forward_kinematics, mirror_pose, part_endpoints)
 from .body.state2d import SCALE, endpoints_from_states
 from .moe import MixtureOfExperts
@@ -103,6 +103,7 @@ class ViewSampling:
     distance_m: tuple = (3.0, 9.0)
     mirror: bool = True
     seed: int = 0
+    noise_px: float = 0.0     # 2D noise on the training inputs (px at 600 px focal, 5 m)
 
 
 @dataclass
@@ -181,7 +182,16 @@ def training_pairs(poses: np.ndarray, views: ViewSampling,
     vv = virtual_views(poses, views)
     T, V = vv.R.shape[:2]
     n = T * V
-    feats, R_v, _ = virtual_features(vv.ends.reshape(n, N_PARTS, 2, 2),
+    ends = vv.ends.reshape(n, N_PARTS, 2, 2)
+    if views.noise_px > 0:
+        # the 2D poses the MoE will meet are found by the 2D stage, not given: train
+        # on inputs perturbed like them (isotropic noise on every part endpoint, in
+        # pixels of a 600 px focal camera at 5 m, scaled with each view's distance)
+        rng = np.random.default_rng(views.seed + 1)
+        depth = vv.depths.reshape(n, N_PARTS).mean(axis=1)
+        sigma = views.noise_px / 600.0 * 5.0 / depth
+        ends = ends + rng.standard_normal(ends.shape) * sigma[:, None, None, None]
+    feats, R_v, _ = virtual_features(ends,
                                      1.0 / vv.depths.reshape(n, N_PARTS),
                                      vv.R.reshape(n, 3, 3)[:, :, 1], part_scale)
     R_root = quat.to_matrix(vv.poses[:, GAMMA])                   # (T, 3, 3)
@@ -209,7 +219,8 @@ def expected_quaternions(model: MixtureOfExperts, feats: np.ndarray,
     return quat.align_signs(quat.normalise(mean)).reshape(N, n_quats * 4)
 
 
-def solve_root_position(rel_points: np.ndarray, image_points: np.ndarray) -> np.ndarray:
+def solve_root_position(rel_points: np.ndarray, image_points: np.ndarray,
+                        ground: tuple | None = None) -> np.ndarray:
     """Position of the root in the virtual camera from the 2D body's extent.
 
     Each body point P_j (relative to the root, virtual camera axes) seen at
@@ -217,10 +228,19 @@ def solve_root_position(rel_points: np.ndarray, image_points: np.ndarray) -> np.
     position T:  T_x - u_j T_z = u_j P_jz - P_jx  and  T_y - v_j T_z = v_j P_jz - P_jy,
     solved in least squares; the depth T_z is set by the 2D body's scale.
 
+    With ``ground`` = (up (N, 3), offset (N,), foot (N, 3), weight): the world's ground
+    plane y = 0 seen from the virtual camera (world height of a virtual-camera point x
+    is up . x - offset) and the lowest foot point relative to the root, at the train
+    clips' typical height h folded into ``offset``; one more equation
+    weight * (up . (T + foot)) = weight * offset puts the feet on the ground, so the
+    depth also follows from where the feet are in the image (much steadier than the
+    scale of a noisy 2D pose).
+
     Parameters
     ----------
     rel_points : ndarray of shape (N, J, 3)
     image_points : ndarray of shape (N, J, 2); NaN rows are ignored
+    ground : tuple, optional
 
     Returns
     -------
@@ -240,6 +260,10 @@ def solve_root_position(rel_points: np.ndarray, image_points: np.ndarray) -> np.
     b = b * ok[..., None]
     AtA = np.einsum("njai,njak->nik", A, A)
     Atb = np.einsum("njai,nja->ni", A, b)
+    if ground is not None:
+        up, offset, foot, w = ground
+        AtA = AtA + w * w * np.einsum("ni,nk->nik", up, up)
+        Atb = Atb + w * w * up * (offset - np.einsum("ni,ni->n", up, foot))[:, None]
     return np.linalg.solve(AtA + 1e-12 * np.eye(3), Atb[..., None])[..., 0]
 
 
@@ -255,11 +279,16 @@ class PosePredictor:
         p(Gamma | X), output the orientation relative to the virtual camera (4).
     part_scale : bool
         Whether the features include per-part scale ratios.
+    ground_height, ground_weight : float
+        The feet-on-the-ground equation of :func:`solve_root_position` (world ground
+        plane y = 0, FORMATS.md); off when ``ground_weight`` is 0 or no height is known.
     """
 
     theta_model: MixtureOfExperts
     gamma_model: MixtureOfExperts
     part_scale: bool = False
+    ground_height: float | None = None   # typical height of the lowest ankle (train clips)
+    ground_weight: float = 0.0           # weight of the feet-on-the-ground equation
 
     def features(self, X: np.ndarray, camera: Camera):
         return image_features(X, camera, self.part_scale)
@@ -275,8 +304,18 @@ class PosePredictor:
         Y = np.zeros((N, Y_DIM))
         Y[:, THETA] = theta
         Y[:, GAMMA] = gamma_v
-        rel = part_endpoints(forward_kinematics(Y).points).reshape(N, -1, 3)
-        T = solve_root_position(rel, ends_v.reshape(N, -1, 2))
+        pts = forward_kinematics(Y).points
+        rel = part_endpoints(pts).reshape(N, -1, 3)
+        ground = None
+        if self.ground_weight > 0 and self.ground_height is not None:
+            up = np.einsum("nij,j->ni", R_v, camera.R[:, 1])        # world up, virtual axes
+            # world height of virtual point x: up . x + (R^T (-t))_y = up . x - offset
+            offset = camera.R[:, 1] @ camera.t + self.ground_height
+            ankles = pts[:, [MARKER_INDEX["left_ankle"], MARKER_INDEX["right_ankle"]]]
+            low = np.argmin(np.einsum("nkj,nj->nk", ankles, up), axis=1)
+            foot = ankles[np.arange(N), low]
+            ground = (up, np.full(N, offset), foot, self.ground_weight)
+        T = solve_root_position(rel, ends_v.reshape(N, -1, 2), ground)
         pelvis_cam = np.einsum("nji,nj->ni", R_v, T)
         Y[:, XI] = (pelvis_cam - camera.t) @ camera.R
         R_world = camera.R.T @ np.swapaxes(R_v, 1, 2) @ quat.to_matrix(gamma_v)
@@ -318,6 +357,14 @@ class PosePredictor:
         return Y.reshape(N, n_samples, Y_DIM)
 
 
+def lowest_ankle_height(poses: np.ndarray) -> float:
+    """The median height (m) of the lower ankle over poses (N, 47): where the feet are
+    when the person stands on the ground plane y = 0."""
+    pts = forward_kinematics(poses).points
+    ankles = pts[:, [MARKER_INDEX["left_ankle"], MARKER_INDEX["right_ankle"]], 1]
+    return float(np.median(ankles.min(axis=1)))
+
+
 def fit_predictor(pairs: TrainingPairs, theta_experts: int, theta_ridge: float,
                   gamma_experts: int, gamma_ridge: float, max_iter: int = 100,
                   seed: int = 0, part_scale: bool = False) -> PosePredictor:
@@ -326,3 +373,70 @@ def fit_predictor(pairs: TrainingPairs, theta_experts: int, theta_ridge: float,
     ga = MixtureOfExperts(gamma_experts, gamma_ridge, max_iter=max_iter, random_state=seed)
     return PosePredictor(th.fit(pairs.features, pairs.theta),
                          ga.fit(pairs.features, pairs.gamma), part_scale)
+
+
+# ------------------------------------------------------------ from 2D beliefs
+@dataclass(frozen=True)
+class BeliefSampling:
+    """How many 3D proposals a frame gets from its 2D beliefs (``predict-moe RUN/``)."""
+
+    train_noise_px: float = 8.0  # the pipeline's MoE is trained on 2D inputs this noisy
+    poses_2d: int = 10        # 2D poses per frame: the most likely and draws from the beliefs
+    per_pose: int = 5         # samples of p(Y | X) per 2D pose (and per mirrored reading)
+    mirror: bool = True       # also the left/right-exchanged reading of every 2D pose
+    seed: int = 0
+
+    @property
+    def n_samples(self) -> int:
+        return self.poses_2d * (1 + self.mirror) * self.per_pose
+
+
+def draw_2d_poses(states: np.ndarray, weights: np.ndarray, n: int,
+                  rng: np.random.Generator) -> np.ndarray:
+    """2D poses drawn from the part beliefs of one frame, each part by its weights.
+
+    Parameters
+    ----------
+    states : ndarray of shape (10, N, 5)
+        Belief particles per part.
+    weights : ndarray of shape (10, N)
+    n : int
+
+    Returns
+    -------
+    ndarray of shape (n, 10, 5)
+    """
+    P, N, _ = states.shape
+    w = np.asarray(weights, float) + 1e-300
+    cdf = np.cumsum(w / w.sum(axis=1, keepdims=True), axis=1)          # (P, N)
+    u = rng.random((n, P))
+    idx = np.minimum((u[..., None] > cdf[None]).sum(-1), N - 1)      # (n, P)
+    return states[np.arange(P)[None], idx]
+
+
+def proposals_from_beliefs(predictor: PosePredictor, X_map: np.ndarray, states: np.ndarray,
+                           weights: np.ndarray, camera: Camera, n_poses: int,
+                           n_per_pose: int, mirror: bool, rng: np.random.Generator
+                           ) -> np.ndarray:
+    """3D proposals of one frame: samples of p(Y | X) with X from the 2D beliefs (§5).
+
+    The 2D poses are the most likely one and ``n_poses - 1`` draws from the part
+    beliefs; with ``mirror`` each also in its left/right-exchanged reading (a
+    silhouette hardly tells which limb is the near one: the tracker's image likelihood
+    and temporal continuity choose).
+
+    Parameters
+    ----------
+    X_map : ndarray of shape (10, 5)
+    states : ndarray of shape (10, N, 5)
+    weights : ndarray of shape (10, N)
+
+    Returns
+    -------
+    ndarray of shape (n_poses * (1 + mirror) * n_per_pose, 47), world poses
+    """
+    from .body.skeleton import PART_MIRROR
+    X = np.concatenate([X_map[None], draw_2d_poses(states, weights, n_poses - 1, rng)])
+    if mirror:
+        X = np.concatenate([X, X[:, list(PART_MIRROR)]])
+    return predictor.sample(X, camera, n_per_pose, rng).reshape(-1, Y_DIM)

@@ -1,0 +1,134 @@
+"""``monopose track RUN/``: the 3D tracker of §6 over the whole video, into
+``RUN/track.h5``.
+
+The per-frame image features (silhouette and edge distance maps) are computed in
+parallel; the chain smoother then runs over the batch. The artifact is written
+atomically and reused when its config and inputs are unchanged; a killed run leaves
+no ``track.h5`` and simply runs again.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import h5py
+import numpy as np
+
+from stages import chamfer, track3d
+from stages.body.skeleton import MARKER_NAMES, forward_kinematics
+from stages.errors import InputError
+from stages.features import compute_features
+
+from . import artifacts
+from .proposals_job import read_frames, read_run_inputs
+from .runner import frame_rng, up_to_date
+
+OUT_NAME = "track.h5"
+STAGE = "track"
+DEFAULT_FPS = 30.0
+
+
+@dataclass
+class FeatureTask:
+    """Chamfer distance maps of a chunk of frames (runs in a worker)."""
+
+    video: Path
+    background: np.ndarray
+    config: chamfer.ChamferConfig
+    seed: int
+
+    def __call__(self, frames: list[int]) -> list[chamfer.ChamferFeatures]:
+        out = []
+        for t, img in zip(frames, read_frames(self.video, frames)):
+            f = compute_features(img, self.background)
+            out.append(chamfer.chamfer_features(f.fg, f.edge_dist, self.config,
+                                                frame_rng(self.seed, t)))
+        return out
+
+
+def frame_features(video: Path, background: np.ndarray, n_frames: int,
+                   config: chamfer.ChamferConfig, seed: int, jobs: int,
+                   progress: bool) -> list[chamfer.ChamferFeatures]:
+    """:class:`stages.chamfer.ChamferFeatures` of every frame, in parallel chunks."""
+    from joblib import Parallel, delayed
+    from tqdm import tqdm
+    task = FeatureTask(video, background, config, seed)
+    chunks = [list(range(i, min(i + 16, n_frames))) for i in range(0, n_frames, 16)]
+    feats = []
+    with tqdm(total=n_frames, desc="track: features", unit="frame", file=sys.stderr,
+              disable=not progress, leave=False) as bar:
+        results = (task(c) for c in chunks) if jobs == 1 or len(chunks) == 1 else \
+            Parallel(n_jobs=jobs, return_as="generator")(delayed(task)(c) for c in chunks)
+        for res in results:
+            feats.extend(res)
+            bar.update(len(res))
+    return feats
+
+
+def read_moe(run_dir: Path) -> tuple[np.ndarray, np.ndarray, str]:
+    """The expected poses (T, 47), proposal samples (T, S, 47) and hash of RUN/moe.h5."""
+    with artifacts.open_artifact(Path(run_dir) / "moe.h5", "predict-moe") as f:
+        if not f["done"][()].all():
+            raise InputError(f"{run_dir / 'moe.h5'}: not every frame is done")
+        return f["expected"][()], f["samples"][()].astype(float), str(f.attrs["config_hash"])
+
+
+def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
+              chamfer_config: chamfer.ChamferConfig = chamfer.ChamferConfig(),
+              jobs: int = -1, force: bool = False, progress: bool = True) -> dict:
+    """Track the run's video in 3D: ``RUN/track.h5`` with ``pose`` (T, 47), ``markers3d``
+    (T, 15, 3) mm (world), ``samples`` (T, N, 47), ``weights`` (T, N)."""
+    run_dir = Path(run_dir)
+    video, camera, background, info = read_run_inputs(run_dir)
+    expected, samples, moe_hash = read_moe(run_dir)
+    if len(expected) != info.n_frames:
+        raise InputError(f"{run_dir / 'moe.h5'}: {len(expected)} frames but the video has "
+                         f"{info.n_frames}")
+    rates = artifacts.load_temporal_rates(model_path)
+    fps = info.fps or DEFAULT_FPS
+    cfg = {"track": dataclasses.asdict(config), "chamfer": dataclasses.asdict(chamfer_config),
+           "fps": fps}
+    inputs = moe_hash + artifacts.file_hash(model_path)
+    out = run_dir / OUT_NAME
+    if not force and up_to_date(out, STAGE, cfg, inputs, len(expected)):
+        return {"out": str(out), "frames": len(expected), "cached": True}
+    if out.exists() and not force:
+        print(f"{out}: made with another config or inputs; recomputing", file=sys.stderr)
+    feats = frame_features(video, background, info.n_frames, chamfer_config, config.seed,
+                           jobs, progress)
+    ground = None
+    if config.ground_sigma_m > 0:
+        predictor, _ = artifacts.load_predictor(model_path)
+        ground = predictor.ground_height
+
+    def loglik(t: int, Y: np.ndarray) -> np.ndarray:
+        ll = chamfer.log_likelihood(Y, camera, feats[t], chamfer_config)
+        if ground is not None:
+            ll = ll + track3d.ground_log_prior(Y, ground, config.ground_sigma_m)
+        return ll
+
+    res = track3d.track(samples, expected, rates, fps, loglik, config,
+                        np.random.default_rng(config.seed))
+    write_track(out, res, cfg, inputs, fps)
+    return {"out": str(out), "frames": len(expected), "cached": False}
+
+
+def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
+                fps: float) -> None:
+    """The FORMATS.md tracking artifact, written atomically."""
+    markers = forward_kinematics(res.pose).markers * 1e3
+    with artifacts.atomic_h5(out) as f:
+        artifacts.stamp(f, STAGE, cfg, inputs)
+        f.attrs["fps"] = fps
+        f.create_dataset("pose", data=res.pose)
+        d = f.create_dataset("markers3d", data=markers.astype(np.float32))
+        d.attrs["names"] = json.dumps(list(MARKER_NAMES))
+        d.attrs["units"] = "mm"
+        f.create_dataset("samples", data=track3d.normalise_pose(res.particles)
+                         .astype(np.float32))
+        f.create_dataset("weights", data=res.weights.astype(np.float32))
+        f.create_dataset("log_likelihood", data=res.log_likelihood)
+        f.create_dataset("done", data=np.ones(len(res.pose), bool))

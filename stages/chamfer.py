@@ -1,0 +1,247 @@
+"""The image likelihood of a 3D pose (paper §6): Chamfer distances of the projected
+tapered cylinders to the silhouette and to the image edges, occlusion-aware.
+
+For a pose Y the ten tapered cylinders are projected with the calibrated camera into
+2D trapezoids (axis endpoints, radii scaled by focal / depth). Three truncated
+Chamfer terms, each a mean distance in pixels, read precomputed distance transforms:
+
+- *silhouette*: points spread over the inside of every projected part should lie on
+  the foreground; each reads the distance to the nearest foreground pixel;
+- *coverage*: a fixed sample of foreground pixels should be explained by the body;
+  each reads its distance to the nearest projected part (0 inside one);
+- *edges*: points on the two outline sides of each part should lie on image edges;
+  an outline point that falls inside a part nearer to the camera is occluded and
+  carries no evidence (it is left out of that pose's mean).
+
+    log phi(I | Y) = -(w_s D_sil + w_c D_cov + w_e D_edge) / sigma
+
+Nothing here depends on how the video was made: the foreground probability comes
+from background subtraction and the edges from Canny on the frame.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from .body.camera import Camera
+from .body.skeleton import N_PARTS, PART_RADII, forward_kinematics, part_endpoints
+
+
+@dataclass(frozen=True)
+class ChamferConfig:
+    """Weights and scales of the Chamfer likelihood."""
+
+    truncate_px: float = 20.0      # distances are clipped here (robust to clutter)
+    sigma_px: float = 0.3          # log phi = -cost / sigma (chosen on walker/turn_left0)
+    silhouette_weight: float = 1.0
+    coverage_weight: float = 1.0
+    edge_weight: float = 0.5
+    fg_threshold: float = 0.5      # p(foreground) above which a pixel is the person's
+    coverage_points: int = 200     # foreground pixels sampled for the coverage term
+    along: int = 6                 # sample points along each part's axis
+    across: int = 3                # interior sample points across each part
+
+
+@dataclass(frozen=True)
+class ChamferFeatures:
+    """The distance maps of one frame.
+
+    Attributes
+    ----------
+    fg_dist : ndarray of shape (H, W), float32
+        Distance (px) to the nearest foreground pixel (0 on the foreground).
+    edge_dist : ndarray of shape (H, W), float32
+        Distance (px) to the nearest image edge.
+    fg_points : ndarray of shape (K, 2)
+        A sample of foreground pixel positions (x, y); K may be 0.
+    """
+
+    fg_dist: np.ndarray
+    edge_dist: np.ndarray
+    fg_points: np.ndarray
+
+
+def chamfer_features(fg: np.ndarray, edge_dist: np.ndarray, config: ChamferConfig,
+                     rng: np.random.Generator) -> ChamferFeatures:
+    """Distance maps of one frame from its foreground probability and edge distances.
+
+    Parameters
+    ----------
+    fg : ndarray of shape (H, W)
+        p(foreground) per pixel.
+    edge_dist : ndarray of shape (H, W)
+        Distance to the nearest Canny edge (:func:`stages.features.edge_distance`).
+    """
+    mask = (np.asarray(fg) > config.fg_threshold)
+    if mask.any():
+        fg_dist = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, 3)
+    else:
+        fg_dist = np.full(mask.shape, config.truncate_px, np.float32)
+    ys, xs = np.nonzero(mask)
+    k = min(config.coverage_points, len(xs))
+    pick = rng.choice(len(xs), size=k, replace=False) if k else np.zeros(0, int)
+    pts = np.stack([xs[pick], ys[pick]], axis=-1).astype(float) + 0.5
+    return ChamferFeatures(fg_dist.astype(np.float32), np.asarray(edge_dist, np.float32), pts)
+
+
+# ------------------------------------------------------------------ projection
+def projected_parts(Y: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray,
+                                                            np.ndarray]:
+    """The ten tapered cylinders of poses Y in the image.
+
+    Parameters
+    ----------
+    Y : ndarray of shape (N, 47)
+
+    Returns
+    -------
+    ends : ndarray of shape (N, 10, 2, 2)
+        Projected proximal and distal axis points (px).
+    radii : ndarray of shape (N, 10, 2)
+        Projected radii at the two ends (px): r * fy / z.
+    depth : ndarray of shape (N, 10)
+        Camera depth of each axis midpoint (m); NaN-free only in front of the camera.
+    """
+    ends3d = part_endpoints(forward_kinematics(Y).points)              # (N, P, 2, 3)
+    z = camera.to_camera(ends3d)[..., 2]                               # (N, P, 2)
+    ends = camera.project(ends3d)
+    radii = PART_RADII[None] * camera.K[1, 1] / np.maximum(z, 1e-3)
+    return ends, radii, z.mean(axis=-1)
+
+
+def part_points(ends: np.ndarray, radii: np.ndarray, along: int, offsets: np.ndarray
+                ) -> np.ndarray:
+    """Points a + t (b - a) + s r(t) n over each trapezoid.
+
+    Parameters
+    ----------
+    ends : ndarray of shape (N, P, 2, 2)
+    radii : ndarray of shape (N, P, 2)
+    along : int
+        Values of t, evenly spaced in (0, 1).
+    offsets : ndarray of shape (S,)
+        Values of s (fractions of the local radius across the axis).
+
+    Returns
+    -------
+    ndarray of shape (N, P, along * S, 2)
+    """
+    t = (np.arange(along) + 0.5) / along                               # (A,)
+    a, b = ends[..., 0, :], ends[..., 1, :]                            # (N, P, 2)
+    d = b - a
+    n = np.stack([-d[..., 1], d[..., 0]], axis=-1)
+    n = n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
+    r = radii[..., 0, None] + t * (radii[..., 1, None] - radii[..., 0, None])   # (N, P, A)
+    axis_pts = a[..., None, :] + t[:, None] * d[..., None, :]         # (N, P, A, 2)
+    pts = axis_pts[..., None, :] + (r[..., None] * offsets)[..., None] * n[..., None, None, :]
+    return pts.reshape(*ends.shape[:2], -1, 2)
+
+
+def segment_distance(points: np.ndarray, ends: np.ndarray, radii: np.ndarray
+                     ) -> np.ndarray:
+    """Signed distance of points to each trapezoid (negative inside).
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, K, 2)
+    ends : ndarray of shape (N, P, 2, 2)
+    radii : ndarray of shape (N, P, 2)
+
+    Returns
+    -------
+    ndarray of shape (N, K, P): |q - closest axis point| - r(t).
+    """
+    a, b = ends[:, None, :, 0], ends[:, None, :, 1]                    # (N, 1, P, 2)
+    d = b - a
+    q = points[:, :, None, :]                                          # (N, K, 1, 2)
+    t = np.clip(np.sum((q - a) * d, -1) / np.maximum(np.sum(d * d, -1), 1e-9), 0, 1)
+    closest = a + t[..., None] * d
+    r = radii[:, None, :, 0] + t * (radii[:, None, :, 1] - radii[:, None, :, 0])
+    return np.linalg.norm(q - closest, axis=-1) - r
+
+
+def _lookup(image: np.ndarray, pts: np.ndarray, outside: float) -> np.ndarray:
+    """Nearest-pixel values of ``image`` at points (..., 2); ``outside`` off the image."""
+    H, W = image.shape
+    x = np.floor(np.nan_to_num(pts[..., 0], nan=-1.0)).astype(int)
+    y = np.floor(np.nan_to_num(pts[..., 1], nan=-1.0)).astype(int)
+    ok = (x >= 0) & (x < W) & (y >= 0) & (y < H)
+    out = np.full(pts.shape[:-1], outside, np.float64)
+    out[ok] = image[y[ok], x[ok]]
+    return out
+
+
+def outline_visibility(points: np.ndarray, ends: np.ndarray, radii: np.ndarray,
+                       depth: np.ndarray, margin_m: float = 0.02) -> np.ndarray:
+    """Which outline points are not hidden by a part nearer to the camera.
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, P * K, 2)
+        K outline points per part, part by part.
+    ends, radii : the projected parts, (N, P, 2, 2) and (N, P, 2)
+    depth : ndarray of shape (N, P)
+        Camera depth of each part.
+
+    Returns
+    -------
+    ndarray of shape (N, P * K), bool
+    """
+    P = ends.shape[1]
+    K = points.shape[1] // P
+    inside = segment_distance(points, ends, radii) < -0.5                  # (N, PK, P)
+    owner = np.repeat(np.arange(P), K)                                     # (PK,)
+    nearer = depth[:, None, :] < depth[:, owner][..., None] - margin_m     # (N, PK, P)
+    nearer[:, np.arange(P * K), owner] = False
+    return ~np.any(inside & nearer, axis=-1)
+
+
+# ------------------------------------------------------------------ likelihood
+def chamfer_costs(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
+                  config: ChamferConfig = ChamferConfig()) -> dict[str, np.ndarray]:
+    """The three truncated Chamfer terms (px) of poses Y against one frame.
+
+    Parameters
+    ----------
+    Y : ndarray of shape (N, 47)
+
+    Returns
+    -------
+    dict with ``silhouette``, ``coverage``, ``edge``, each of shape (N,)
+    """
+    Y = np.atleast_2d(Y)
+    tau = config.truncate_px
+    ends, radii, depth = projected_parts(Y, camera)
+    N = len(Y)
+    # silhouette: interior points on the foreground
+    inner = part_points(ends, radii, config.along, np.linspace(-0.6, 0.6, config.across))
+    sil = np.minimum(_lookup(feats.fg_dist, inner, tau), tau).reshape(N, -1).mean(1)
+    # coverage: foreground pixels near some part
+    if len(feats.fg_points):
+        pts = np.broadcast_to(feats.fg_points, (N, *feats.fg_points.shape))
+        dist = np.maximum(segment_distance(pts, ends, radii).min(axis=-1), 0)
+        cov = np.minimum(dist, tau).mean(axis=1)
+    else:
+        cov = np.zeros(N)
+    # edges: visible outline points on image edges
+    outline = part_points(ends, radii, config.along, np.array([-1.0, 1.0]))  # (N,P,K,2)
+    K = outline.shape[2]
+    flat = outline.reshape(N, N_PARTS * K, 2)
+    visible = outline_visibility(flat, ends, radii, depth)                # (N, PK)
+    e = np.minimum(_lookup(feats.edge_dist, flat, tau), tau)
+    edge = np.sum(e * visible, axis=1) / np.maximum(visible.sum(axis=1), 1)
+    bad = ~np.all(np.isfinite(ends), axis=(1, 2, 3))                       # behind camera
+    for arr in (sil, cov, edge):
+        arr[bad] = tau
+    return {"silhouette": sil, "coverage": cov, "edge": edge}
+
+
+def log_likelihood(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
+                   config: ChamferConfig = ChamferConfig()) -> np.ndarray:
+    """log phi(I | Y) = -(w_s D_sil + w_c D_cov + w_e D_edge) / sigma, shape (N,)."""
+    c = chamfer_costs(Y, camera, feats, config)
+    cost = (config.silhouette_weight * c["silhouette"] + config.coverage_weight *
+            c["coverage"] + config.edge_weight * c["edge"])
+    return -cost / config.sigma_px

@@ -1,0 +1,220 @@
+"""Tracking in 3D (paper §6, Fig. 3(d)): a hidden Markov model over the video's 3D poses,
+solved with the same non-parametric belief propagation as the 2D body (:mod:`stages.nbp`).
+
+The chain Y_1 - Y_2 - ... - Y_T carries temporal potentials
+
+    psi^T(Y_t, Y_t+1) = N(Y_t+1 - Y_t; 0, Sigma_T),
+
+Sigma_T diagonal, learned from the train clips' frame-to-frame changes and scaled to
+the video's frame rate. Each frame's MoE samples of p(Y | X) (drawn with X from the
+2D beliefs) form its proposal distribution, its likelihood is the Chamfer likelihood
+of :mod:`stages.chamfer`, and messages are passed forward, then backward over the
+whole batch, so every belief is a smoothed marginal
+
+    b_t(Y_t) ∝ phi(I_t | Y_t) m_{t-1 -> t}(Y_t) m_{t+1 -> t}(Y_t).
+
+The state is the pose vector Y (47) itself; each frame's quaternions are put on the
+hemisphere of a reference sequence that is continuous in time, so nearby poses are
+nearby vectors and the Gaussian kernels are meaningful.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from . import nbp
+from .body import quaternion as quat
+from .body.skeleton import XI, Y_DIM
+
+N_QUATS = (Y_DIM - 3) // 4          # Gamma and the 10 joints
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """Settings of ``monopose track``."""
+
+    n_particles: int = 100
+    temporal_scale: float = 1.0     # Sigma_T's standard deviations times this
+    proposal_bandwidth: float = 0.5 # MoE-sample kernel, in units of the temporal std
+    min_std: float = 0.002          # floor of every temporal standard deviation
+    estimate: str = "mean"          # the reported pose: belief "mean" or "map"
+    ground_sigma_m: float = 0.0     # lowest ankle near its standing height (0: off)
+    seed: int = 0
+
+
+# ------------------------------------------------------------------ quaternions
+def quaternion_view(Y: np.ndarray) -> np.ndarray:
+    """The 11 quaternions (Gamma, 10 joints) of poses (..., 47) as (..., 11, 4)."""
+    return Y[..., 3:].reshape(*Y.shape[:-1], N_QUATS, 4)
+
+
+def continuous_reference(Y: np.ndarray) -> np.ndarray:
+    """Poses (T, 47) with each quaternion's sign chosen to follow the previous frame."""
+    Y = np.array(Y, float)
+    q = quaternion_view(Y)
+    q[0] = quat.align_signs(q[0])
+    for t in range(1, len(Y)):
+        q[t] = quat.align_signs(q[t], q[t - 1])
+    Y[:, 3:] = q.reshape(len(Y), -1)
+    return Y
+
+
+def align_to(Y: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """Poses (..., S, 47) with quaternion signs on the hemisphere of ``reference`` (..., 47)."""
+    Y = np.array(Y, float)
+    q = quaternion_view(Y)
+    ref = quaternion_view(reference)[..., None, :, :]
+    q *= np.where(np.sum(q * ref, axis=-1, keepdims=True) < 0, -1.0, 1.0)
+    return Y
+
+
+def normalise_pose(Y: np.ndarray) -> np.ndarray:
+    """Poses with unit quaternions (w >= 0)."""
+    Y = np.array(Y, float)
+    q = quat.align_signs(quat.normalise(quaternion_view(Y)))
+    Y[..., 3:] = q.reshape(*Y.shape[:-1], -1)
+    return Y
+
+
+# ------------------------------------------------------------------ dynamics
+def temporal_rates(clips: Sequence[np.ndarray], fps: Sequence[float]) -> np.ndarray:
+    """Root-mean-square rate of change per second of every pose coordinate.
+
+    Parameters
+    ----------
+    clips : sequence of ndarray of shape (T_k, 47)
+        Training clips (quaternion signs are made continuous first).
+    fps : sequence of float
+
+    Returns
+    -------
+    ndarray of shape (47,): sqrt(mean((Y_t+1 - Y_t)^2)) * fps
+    """
+    sq, n = np.zeros(Y_DIM), 0
+    for Y, f in zip(clips, fps):
+        if len(Y) < 2:
+            continue
+        d = np.diff(continuous_reference(Y), axis=0) * f
+        sq += np.sum(d * d, axis=0)
+        n += len(d)
+    if n == 0:
+        raise ValueError("temporal_rates: no clip has two frames")
+    return np.sqrt(sq / n)
+
+
+def temporal_std(rates: np.ndarray, fps: float, config: TrackConfig) -> np.ndarray:
+    """Sigma_T's standard deviations (47,) at the video's frame rate."""
+    return np.maximum(rates / fps * config.temporal_scale, config.min_std)
+
+
+@dataclass(frozen=True)
+class TemporalGaussian:
+    """psi^T(Y_t+1 | Y_t) = N(Y_t+1; Y_t, diag(std^2)), symmetric in time."""
+
+    std: np.ndarray
+
+    def log_density(self, x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
+        """log N(x_to[m]; x_from[n], diag(std^2)), shape (n, m)."""
+        a, b = x_from / self.std, x_to / self.std
+        sq = np.sum(a * a, 1)[:, None] + np.sum(b * b, 1)[None] - 2.0 * a @ b.T
+        return -0.5 * np.maximum(sq, 0.0) - np.sum(np.log(self.std)) \
+            - 0.5 * len(self.std) * np.log(2 * np.pi)
+
+    def sample(self, x_from: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+        return x_from + rng.standard_normal(x_from.shape) * self.std
+
+
+def ground_log_prior(Y: np.ndarray, height: float, sigma: float) -> np.ndarray:
+    """log N(lowest ankle height; height, sigma^2) of poses (N, 47) on the world ground
+    plane y = 0 (FORMATS.md): a person stands on the floor most of the time."""
+    from .body.skeleton import MARKER_INDEX, forward_kinematics
+    pts = forward_kinematics(Y).points
+    low = pts[:, [MARKER_INDEX["left_ankle"], MARKER_INDEX["right_ankle"]], 1].min(axis=1)
+    return -0.5 * ((low - height) / sigma) ** 2
+
+
+# ------------------------------------------------------------------ smoothing
+def smooth_chain(proposals: Sequence[nbp.Proposal],
+                 log_likelihood: Callable[[int, np.ndarray], np.ndarray],
+                 temporal: nbp.Conditional, n_particles: int,
+                 rng: np.random.Generator) -> nbp.PampasResult:
+    """Forward-backward non-parametric BP on the chain 0 - 1 - ... - T-1.
+
+    One forward sweep (t = 0..T-1) then one backward sweep (t = T-1..0) of PAMPAS
+    updates: on a chain this is exact belief propagation (up to the particle
+    approximation), so the final beliefs are the smoothed marginals.
+
+    Parameters
+    ----------
+    proposals : one :class:`stages.nbp.Proposal` per frame
+    log_likelihood : f(t, Y (n, D)) -> log phi(I_t | Y) (n,)
+    temporal : the symmetric temporal conditional psi^T
+    """
+    T = len(proposals)
+    edges = {}
+    for t in range(T - 1):
+        edges[(t, t + 1)] = temporal
+        edges[(t + 1, t)] = temporal
+    graph = nbp.Graph(T, edges)
+    schedule = list(range(T)) + list(range(T - 2, -1, -1))
+    return nbp.pampas(graph, proposals, lambda t, x, beliefs: log_likelihood(t, x),
+                      n_particles=n_particles, n_iter=1, rng=rng, schedule=schedule)
+
+
+def belief_mean(b: nbp.Particles) -> np.ndarray:
+    """The weighted mean of a belief's particles (47,), quaternions renormalised."""
+    return normalise_pose(b.weights @ b.x)
+
+
+@dataclass
+class TrackResult:
+    """The tracked video.
+
+    Attributes
+    ----------
+    pose : ndarray of shape (T, 47)      the reported pose per frame (world)
+    particles : ndarray of shape (T, N, 47)
+    weights : ndarray of shape (T, N)
+    log_likelihood : ndarray of shape (T,)   log phi of the reported pose
+    """
+
+    pose: np.ndarray
+    particles: np.ndarray
+    weights: np.ndarray
+    log_likelihood: np.ndarray
+
+
+def track(samples: np.ndarray, expected: np.ndarray, rates: np.ndarray, fps: float,
+          log_likelihood: Callable[[int, np.ndarray], np.ndarray], config: TrackConfig,
+          rng: np.random.Generator) -> TrackResult:
+    """Track a video's 3D pose from its per-frame MoE proposals.
+
+    Parameters
+    ----------
+    samples : ndarray of shape (T, S, 47)
+        Samples of p(Y_t | I_t) from the MoE (world), the proposal distributions.
+    expected : ndarray of shape (T, 47)
+        The per-frame expected poses; they set the quaternion hemispheres.
+    rates : ndarray of shape (47,)
+        :func:`temporal_rates` of the train clips.
+    fps : float
+        The video's frame rate.
+    log_likelihood : f(t, Y (n, 47)) -> (n,)
+    """
+    ref = continuous_reference(expected)
+    S = align_to(samples, ref)
+    std = temporal_std(rates, fps, config)
+    bw = std * config.proposal_bandwidth
+    proposals = [nbp.Proposal(S[t], np.zeros(S.shape[1]), bw) for t in range(len(S))]
+    res = smooth_chain(proposals, log_likelihood, TemporalGaussian(std), config.n_particles,
+                       rng)
+    if config.estimate == "map":
+        pose = np.stack([normalise_pose(b.best()) for b in res.beliefs])
+    else:
+        pose = np.stack([belief_mean(b) for b in res.beliefs])
+    ll = np.array([log_likelihood(t, pose[t][None])[0] for t in range(len(pose))])
+    return TrackResult(pose=pose, particles=np.stack([b.x for b in res.beliefs]),
+                       weights=np.stack([b.weights for b in res.beliefs]),
+                       log_likelihood=ll)

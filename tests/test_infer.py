@@ -1,0 +1,69 @@
+"""A small `infer` run through the CLI on a short rendered clip: every artifact, the
+stage caching, and `eval --json`."""
+import json
+import subprocess
+import sys
+
+import h5py
+import numpy as np
+from typer.testing import CliRunner
+
+from monopose_cli.app import app
+from stages.body.skeleton import MARKER_NAMES
+
+ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
+runner = CliRunner()
+
+
+def test_infer_then_eval_through_the_cli(tmp_path):
+    seq, run = tmp_path / "seq", tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "monopose_cli", "render", "--clip",
+                        "walker/turn_right1", "--fps", "4", "--out", str(seq)],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    args = ["infer", str(seq / "video.avi"), "--camera", str(seq / "camera.json"),
+            "--out", str(run), "--config", str(ROOT / "configs" / "tiny.toml"),
+            "--models", str(tmp_path / "models"), "--mocap", str(tmp_path / "mocap.h5"),
+            "--jobs", "1", "--quiet"]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert "frames/s" in r.output and "track.h5" in r.output
+    with h5py.File(seq / "truth.h5") as g:
+        T = len(g["markers"])
+    stages = {"proposals.h5": "proposals", "nbp2d.h5": "nbp2d", "moe.h5": "predict-moe",
+              "track.h5": "track"}
+    for name, stage in stages.items():
+        with h5py.File(run / name) as f:
+            assert f.attrs["stage"] == stage
+            for key in ("schema_version", "config", "config_hash", "inputs_hash"):
+                assert key in f.attrs, (name, key)
+            assert f["done"].shape == (T,) and f["done"][()].all()
+    with h5py.File(run / "moe.h5") as f:
+        assert f["expected"].shape == (T, 47)
+        assert f["samples"].shape == (T, 3 * 2 * 2, 47)
+        np.testing.assert_allclose(f["weights"][()].sum(1), 1, rtol=1e-5)
+    with h5py.File(run / "track.h5") as f:
+        pose, markers = f["pose"][()], f["markers3d"][()]
+        assert pose.shape == (T, 47) and markers.shape == (T, 15, 3)
+        assert json.loads(f["markers3d"].attrs["names"]) == list(MARKER_NAMES)
+        assert f["samples"].shape == (T, 30, 47)
+        np.testing.assert_allclose(f["weights"][()].sum(1), 1, rtol=1e-4)
+        q = pose[:, 3:].reshape(T, 11, 4)
+        np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1, atol=1e-6)
+    # every stage is cached: a second run recomputes nothing and gives the same poses
+    before = {n: (run / n).stat().st_mtime_ns for n in stages}
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert {n: (run / n).stat().st_mtime_ns for n in stages} == before
+    r = runner.invoke(app, ["eval", str(run), "--truth", str(seq / "truth.h5"), "--json",
+                            "--no-figures"])
+    assert r.exit_code == 0, r.output
+    res = json.loads(r.stdout)
+    assert set(res) >= {"nbp2d", "moe", "track"}
+    assert "mean_px" in res["nbp2d"]
+    for k in ("moe", "track"):
+        assert set(res[k]) >= {"mean_mm", "rel_mm", "pa_mm", "per_marker_mm", "per_frame_mm"}
+        assert len(res[k]["per_frame_mm"]) == T
+        # a tiny model on 5 frames: not accurate (accuracy is `make bench`'s), but a
+        # person-shaped pose near the right place, not garbage
+        assert res[k]["rel_mm"] < 500 and res[k]["mean_mm"] < 2000, res[k]

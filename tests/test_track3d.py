@@ -1,0 +1,169 @@
+"""3D tracking: forward-backward NBP against the Kalman smoother, the Chamfer likelihood
+on a rendered frame, the temporal model."""
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
+
+from stages import chamfer, mocap, nbp, render, track3d
+from stages.body import quaternion as quat
+from stages.body.skeleton import theta_slice
+from stages.features import compute_features
+
+
+# ------------------------------------------------------------ Kalman smoother
+def rts_smoother(y: np.ndarray, q: float, r: float, p0: float = 1e6):
+    """The Rauch-Tung-Striebel smoother of x_t = x_t-1 + N(0, q), y_t = x_t + N(0, r)
+    (independent per dimension), with a diffuse prior on x_0."""
+    T = len(y)
+    m_f, P_f = np.zeros_like(y), np.zeros_like(y)
+    m_p, P_p = np.zeros_like(y), np.zeros_like(y)
+    m, P = np.zeros(y.shape[1]), np.full(y.shape[1], p0)
+    for t in range(T):
+        if t:
+            m, P = m_f[t - 1], P_f[t - 1] + q
+        m_p[t], P_p[t] = m, P
+        K = P / (P + r)
+        m_f[t], P_f[t] = m + K * (y[t] - m), (1 - K) * P
+    m_s, P_s = m_f.copy(), P_f.copy()
+    for t in range(T - 2, -1, -1):
+        G = P_f[t] / P_p[t + 1]
+        m_s[t] = m_f[t] + G * (m_s[t + 1] - m_p[t + 1])
+        P_s[t] = P_f[t] + G * G * (P_s[t + 1] - P_p[t + 1])
+    return m_s, P_s
+
+
+def test_rts_reference_equals_the_joint_gaussian():
+    y = np.random.default_rng(1).normal(0, 1, (6, 1))
+    q, r = 0.3, 0.5
+    m, P = rts_smoother(y, q, r)
+    T = len(y)
+    L = np.diag(np.full(T, 1 / r))              # information form of the whole chain
+    for t in range(T - 1):
+        L[t, t] += 1 / q
+        L[t + 1, t + 1] += 1 / q
+        L[t, t + 1] = L[t + 1, t] = -1 / q
+    C = np.linalg.inv(L)
+    np.testing.assert_allclose(m[:, 0], C @ (y[:, 0] / r), atol=1e-5)
+    np.testing.assert_allclose(P[:, 0], np.diag(C), atol=1e-5)
+
+
+def test_forward_backward_nbp_matches_the_kalman_smoother():
+    rng = np.random.default_rng(0)
+    T, D, q, r = 10, 2, 0.2, 0.5
+    x = np.cumsum(rng.normal(0, np.sqrt(q), (T, D)), axis=0)
+    y = x + rng.normal(0, np.sqrt(r), (T, D))
+    m_s, P_s = rts_smoother(y, q, r)
+    temporal = track3d.TemporalGaussian(np.full(D, np.sqrt(q)))
+    means, variances = [], []
+    for seed in range(4):
+        g = np.random.default_rng(seed)
+        # proposals: a broad kernel density around each observation
+        props = [nbp.Proposal(y[t] + g.normal(0, 1.0, (200, D)), np.zeros(200),
+                              np.full(D, 0.3)) for t in range(T)]
+        loglik = lambda t, X: -0.5 * np.sum((X - y[t]) ** 2, axis=1) / r
+        res = track3d.smooth_chain(props, loglik, temporal, 600, g)
+        mu = np.stack([b.weights @ b.x for b in res.beliefs])
+        var = np.stack([b.weights @ (b.x - mu[t]) ** 2 for t, b in enumerate(res.beliefs)])
+        means.append(mu)
+        variances.append(var)
+    mu, var = np.mean(means, 0), np.mean(variances, 0)
+    sd = np.sqrt(P_s)
+    assert np.max(np.abs(mu - m_s) / sd) < 0.25, np.abs(mu - m_s) / sd
+    ratio = var / P_s
+    assert 0.7 < ratio.mean() < 1.3 and ratio.min() > 0.4, ratio
+    # smoothing, not filtering: the first frame knows the later observations
+    filtered_0 = y[0]
+    assert np.abs(mu[0] - m_s[0]).max() < np.abs(filtered_0 - m_s[0]).max()
+
+
+# ------------------------------------------------------------ dynamics
+def test_temporal_rates_of_a_known_motion():
+    Y = np.zeros((5, 47))
+    Y[:, 3::4] = 1.0
+    Y[:, 0] = 0.1 * np.arange(5)                   # 0.1 m per frame along x
+    angles = 0.02 * np.arange(5)                   # the right knee turning
+    Y[:, theta_slice("right_knee")] = quat.about_z(angles)
+    rates = track3d.temporal_rates([Y], [30.0])
+    assert rates[0] == pytest.approx(3.0)          # m/s
+    assert rates[1] == pytest.approx(0.0)
+    # a quaternion about z: (cos a/2, 0, 0, sin a/2); d/dt ~ 0.01 * 30 per component
+    sl = theta_slice("right_knee")
+    assert rates[sl][3] == pytest.approx(30 * np.sin(0.01), rel=1e-3)
+    std = track3d.temporal_std(rates, 60.0, track3d.TrackConfig(temporal_scale=1.0))
+    assert std[0] == pytest.approx(0.05)           # half the step at twice the frame rate
+
+
+def test_continuous_reference_removes_sign_flips():
+    clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
+    Y = clip.Y.copy()
+    Y[::2, 3:7] *= -1                               # the same rotations, flipped signs
+    ref = track3d.continuous_reference(Y)
+    assert np.all(np.sum(ref[1:, 3:7] * ref[:-1, 3:7], axis=1) > 0)
+    aligned = track3d.align_to(Y[:, None], ref)[:, 0]
+    np.testing.assert_allclose(aligned, ref)
+
+
+# ------------------------------------------------------------ Chamfer likelihood
+@pytest.fixture(scope="module")
+def rendered():
+    clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
+    Y = clip.Y[:12]
+    cam = render.default_camera(clip.Y, azimuth=60.0)
+    r = render.SequenceRenderer(Y, cam, clip.fps)
+    frame = r.render(10).image
+    feats = compute_features(frame, r.background())
+    cf = chamfer.chamfer_features(feats.fg, feats.edge_dist, chamfer.ChamferConfig(),
+                                  np.random.default_rng(0))
+    return Y[10], cam, cf
+
+
+def perturbed(Y: np.ndarray, rng: np.random.Generator) -> list:
+    """The true pose moved, with single joints turned, and turned about the vertical."""
+    out = []
+    for d in ([0.08, 0, 0], [0, 0.06, 0], [0, 0, 0.4]):
+        p = Y.copy()
+        p[:3] += d                                 # moved aside, up, back
+        out.append(p)
+    for joint in ("left_hip", "right_shoulder", "chest", "right_knee", "left_elbow"):
+        p = Y.copy()
+        sl = theta_slice(joint)
+        if joint.endswith(("knee", "elbow")):
+            turn = quat.about_z(np.array(0.5))
+        else:
+            axis = rng.normal(0, 1, 3)
+            turn = quat.from_rotation(Rotation.from_rotvec(0.5 * axis / np.linalg.norm(axis)))
+        p[sl] = quat.multiply(Y[sl], turn)
+        out.append(p)
+    p = Y.copy()
+    yaw = quat.from_rotation(Rotation.from_rotvec([0.0, 0.6, 0.0]))   # 34 degrees
+    p[3:7] = quat.multiply(yaw, Y[3:7])
+    out.append(p)
+    return out
+
+
+def test_chamfer_likelihood_is_highest_at_the_true_pose(rendered):
+    Y, cam, cf = rendered
+    others = perturbed(Y, np.random.default_rng(0))
+    ll = chamfer.log_likelihood(np.stack([Y] + others), cam, cf)
+    assert np.all(ll[0] > ll[1:]), ll
+    costs = chamfer.chamfer_costs(Y[None], cam, cf)
+    # the true pose of a rendered frame fits its silhouette to about a pixel
+    assert costs["silhouette"][0] < 2.0 and costs["coverage"][0] < 3.0, costs
+
+
+def test_occluded_outline_points_are_left_out():
+    # a far torso (vertical) and a near thin bar across it
+    ends = np.array([[[[100.0, 50.0], [100.0, 150.0]],
+                      [[60.0, 100.0], [140.0, 100.0]]]])
+    radii = np.array([[[20.0, 20.0], [5.0, 5.0]]])
+    pts = chamfer.part_points(ends, radii, 20, np.array([-1.0, 1.0])).reshape(1, -1, 2)
+    vis = chamfer.outline_visibility(pts, ends, radii, np.array([[5.0, 4.0]]))[0]
+    torso, bar = pts[0, :40], pts[0, 40:]
+    behind_bar = np.abs(torso[:, 1] - 100) < 4.5
+    assert behind_bar.any()
+    np.testing.assert_array_equal(vis[:40], ~behind_bar)
+    assert vis[40:].all()                          # the near bar is seen whole
+    # the same layout with the bar behind: now the bar's middle is hidden
+    vis = chamfer.outline_visibility(pts, ends, radii, np.array([[4.0, 5.0]]))[0]
+    assert vis[:40].all()
+    np.testing.assert_array_equal(vis[40:], ~((bar[:, 0] > 80.5) & (bar[:, 0] < 119.5)))
