@@ -19,8 +19,9 @@ demo: $(STAMP)
 	$(BIN)/monopose train-moe --action walking
 	$(BIN)/monopose eval-moe --model build/models/walking.h5
 	$(BIN)/monopose render --clip walker/turn_left1 --loops 2 --out data/demo_walk
-	$(BIN)/monopose predict-moe data/demo_walk/truth.h5 --camera data/demo_walk/camera.json \
-	    --model build/models/walking.h5 --out build/demo_walk_moe.h5
+	$(BIN)/monopose infer data/demo_walk/video.avi --camera data/demo_walk/camera.json \
+	    --background data/demo_walk/background.png --model walking --out build/demo_walk
+	$(BIN)/monopose eval build/demo_walk --truth data/demo_walk/truth.h5
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
