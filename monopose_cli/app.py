@@ -13,6 +13,7 @@ from typing import List, Optional
 
 import typer
 
+from .backend_opts import BackendOpt, SchedulerOpt
 from .config import load_config, override
 from .errors import MonoposeError
 
@@ -176,16 +177,19 @@ def nbp2d_cmd(run: Path = typer.Argument(..., help="A run folder with proposals.
               force: bool = typer.Option(False, "--force", help="Recompute every frame."),
               quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
               truth: Optional[Path] = typer.Option(None, "--truth",
-                                                   help="truth.h5: print the 2D error.")):
+                                                   help="truth.h5: print the 2D error."),
+              backend: str = BackendOpt, scheduler: Optional[str] = SchedulerOpt):
     """Find the person in 2D (§4.3): PAMPAS on the view-based loose-limbed model with
     occlusion-sensitive likelihoods; the view by Viterbi over the video. Writes
     RUN/nbp2d.h5 (beliefs, view posterior, most likely pose, map/markers2d)."""
     from stages.nbp2d import Nbp2dConfig
 
     from .nbp2d_job import nbp2d_accuracy, run_nbp2d
+    from .runner import use_backend
     frames = _parse_list(figures, int, "--figures") if figures else []
     cfg = Nbp2dConfig(n_particles=particles, n_iter=iterations, views=views)
-    r = run_nbp2d(run, model, cfg, jobs, force, not quiet, list(frames))
+    with use_backend(backend, scheduler):
+        r = run_nbp2d(run, model, cfg, jobs, force, not quiet, list(frames))
     typer.echo(f"wrote {r['out']} ({r['frames']} frames)")
     for p in r["figures"]:
         typer.echo(f"figure: {p}")
@@ -222,7 +226,8 @@ def predict_moe(input: Path = typer.Argument(..., help="A run folder with nbp2d.
                 seed: int = typer.Option(0, "--seed"),
                 jobs: int = typer.Option(-1, "--jobs", "-j", help="Workers (-1: all cores)."),
                 force: bool = typer.Option(False, "--force", help="Recompute every frame."),
-                quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar.")):
+                quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+                backend: str = BackendOpt, scheduler: Optional[str] = SchedulerOpt):
     """Map 2D poses to 3D (§5). On a run folder: for every frame, samples of
     p(Y|X) = p(Xi|X) p(Gamma|X) p(theta|X) with X drawn from the 2D beliefs of
     RUN/nbp2d.h5 (and their left/right-exchanged readings), placed in the world with
@@ -231,11 +236,15 @@ def predict_moe(input: Path = typer.Argument(..., help="A run folder with nbp2d.
     from . import jobs as jobs_mod
     if input.is_dir():
         from .moe_job import MoeRunConfig, run_predict_moe
+        from .runner import use_backend
         cfg = MoeRunConfig(poses_2d=poses_2d, per_pose=per_pose, seed=seed)
         _check_jobs(jobs)
-        r = run_predict_moe(input, model, cfg, jobs, force, not quiet)
+        with use_backend(backend, scheduler):
+            r = run_predict_moe(input, model, cfg, jobs, force, not quiet)
         typer.echo(f"wrote {r['out']}: {r['frames']} frames, {r['samples']} proposals each")
         return
+    from .runner import check_backend
+    check_backend(backend, scheduler)    # a file of X is one batch, computed here
     if camera is None:
         raise MonoposeError("--camera: needed for a file of 2D states")
     r = jobs_mod.predict_moe(input, model, camera, out or Path("moe.h5"), samples, seed)
@@ -261,6 +270,8 @@ from . import export_cmd  # noqa: E402
 export_cmd.register(app)
 from . import eval_cmd  # noqa: E402
 eval_cmd.register(app)
+from . import show_cmd  # noqa: E402
+show_cmd.register(app)
 def main() -> None:
     """Entry point: run the app, turning library errors into one line and exit 2."""
     try:
@@ -269,10 +280,22 @@ def main() -> None:
         print(f"error: {exc}", file=sys.stderr)
         sys.exit(2)
     except Exception as exc:  # click's own usage errors
-        import click
-        if isinstance(exc, click.exceptions.ClickException):
+        if isinstance(exc, _click_classes("ClickException")):
             exc.show()
             sys.exit(exc.exit_code)
-        if isinstance(exc, click.exceptions.Abort):
+        if isinstance(exc, _click_classes("Abort")):
             sys.exit(1)
         raise
+
+
+def _click_classes(name: str) -> tuple:
+    """click's exception class ``name``, and typer's copy of it (typer >= 0.2x vendors
+    click as ``typer._click``, whose exceptions are not click's)."""
+    import click
+    classes = [getattr(click.exceptions, name)]
+    try:
+        from typer._click import exceptions as vendored
+        classes.append(getattr(vendored, name))
+    except (ImportError, AttributeError):
+        pass
+    return tuple(classes)

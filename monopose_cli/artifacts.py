@@ -75,6 +75,7 @@ def open_artifact(path: Path | str, stage: str) -> h5py.File:
     version = f.attrs.get("schema_version")
     if version != SCHEMA_VERSION:
         f.close()
+        version = version.item() if isinstance(version, np.generic) else version
         raise InputError(f"{path}: schema version {version!r}, this monopose reads "
                          f"{SCHEMA_VERSION}")
     return f

@@ -196,6 +196,8 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.track.min_std > 0, "track.min_std", "must be > 0"),
         (cfg.track.estimate in ("mean", "map"), "track.estimate", "must be 'mean' or 'map'"),
         (cfg.track.ground_sigma_m >= 0, "track.ground_sigma_m", "must be >= 0"),
+        (cfg.track.refine_iter >= 0, "track.refine_iter", "must be >= 0"),
+        (cfg.track.refine_sigma_px > 0, "track.refine_sigma_px", "must be > 0"),
         (cfg.chamfer.truncate_px > 0, "chamfer.truncate_px", "must be > 0"),
         (cfg.chamfer.sigma_px > 0, "chamfer.sigma_px", "must be > 0"),
         (0 < cfg.chamfer.fg_threshold < 1, "chamfer.fg_threshold", "must be within 0..1"),

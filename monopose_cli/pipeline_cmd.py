@@ -7,6 +7,7 @@ from typing import Optional
 
 import typer
 
+from .backend_opts import BackendOpt, SchedulerOpt
 from .config import load_config, override
 from .errors import MonoposeError
 
@@ -47,17 +48,20 @@ def register(app: typer.Typer) -> None:
               force: bool = typer.Option(False, "--force", help="Recompute."),
               quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
               truth: Optional[Path] = typer.Option(None, "--truth",
-                                                   help="truth.h5: print the errors.")):
+                                                   help="truth.h5: print the errors."),
+              backend: str = BackendOpt, scheduler: Optional[str] = SchedulerOpt):
         """Track in 3D (§6): non-parametric BP forward and backward in time over the
         video, with the MoE proposals of each frame, temporal potentials N(0, Sigma_T)
         learned from the train clips and the Chamfer likelihood of the projected
         cylinders against silhouette and edges. Writes RUN/track.h5 (pose T x 47,
         markers3d T x 15 x 3 mm world, samples, weights)."""
+        from .runner import use_backend
         from .track_job import run_track
         _check_jobs(jobs)
         cfg = override(load_config(action, config), "track", "--particles",
                        n_particles=particles)
-        r = run_track(run, model, cfg.track, cfg.chamfer, jobs, force, not quiet)
+        with use_backend(backend, scheduler):
+            r = run_track(run, model, cfg.track, cfg.chamfer, jobs, force, not quiet)
         typer.echo(f"{'reused' if r['cached'] else 'wrote'} {r['out']} ({r['frames']} frames)")
         if truth is not None:
             typer.echo(_truth_line(run, truth))
@@ -83,14 +87,21 @@ def register(app: typer.Typer) -> None:
               force: bool = typer.Option(False, "--force", help="Recompute every stage."),
               quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
               truth: Optional[Path] = typer.Option(None, "--truth",
-                                                   help="truth.h5: print the errors.")):
+                                                   help="truth.h5: print the errors."),
+              backend: str = BackendOpt, scheduler: Optional[str] = SchedulerOpt):
         """A calibrated video in, tracked 3D poses out: proposals -> nbp2d ->
         predict-moe -> track into one run folder, each stage cached and resumable."""
         from .infer_job import run_infer
+        from .runner import use_backend
         _check_jobs(jobs)
+        from stages.mocap import ACTIONS
+        if model not in ACTIONS:    # load_config would blame --action, not infer's option
+            raise MonoposeError(f"--model: unknown action '{model}' "
+                                f"(known: {', '.join(ACTIONS)})")
         cfg = load_config(model, config)
-        r = run_infer(video, camera, background, cfg, out, models_dir, mocap, jobs, force,
-                      not quiet)
+        with use_backend(backend, scheduler):
+            r = run_infer(video, camera, background, cfg, out, models_dir, mocap, jobs, force,
+                          not quiet)
         s = r["seconds"]
         typer.echo("stage seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in s.items()))
         typer.echo(f"results in {r['out']}: track.h5 (pose, markers3d), moe.h5, nbp2d.h5, "

@@ -7,6 +7,8 @@ from typing import Optional
 
 import typer
 
+from .backend_opts import BackendOpt, SchedulerOpt
+
 
 def register(app: typer.Typer) -> None:
     """Add the ``proposals`` command to ``app``."""
@@ -24,6 +26,8 @@ def register(app: typer.Typer) -> None:
                                  "cores)."),
         force: bool = typer.Option(False, "--force", help="Recompute every frame."),
         quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
+        backend: str = BackendOpt,
+        scheduler: Optional[str] = SchedulerOpt,
     ):
         """Limb proposals (§4.1): per frame and part the 100 most likely 2D part states
         (u, v, phi, s, f) under the silhouette likelihood, into RUN/proposals.h5
@@ -31,8 +35,10 @@ def register(app: typer.Typer) -> None:
         from stages.errors import InputError
 
         from . import proposals_job
+        from .runner import use_backend
         if jobs == 0 or jobs < -1:
             raise InputError(f"--jobs: must be -1 or a positive number, got {jobs}")
-        r = proposals_job.run_proposals(video, camera, out, background, jobs=jobs,
-                                        force=force, progress=not quiet)
+        with use_backend(backend, scheduler):
+            r = proposals_job.run_proposals(video, camera, out, background, jobs=jobs,
+                                            force=force, progress=not quiet)
         typer.echo(f"wrote {r['out']}: {r['frames']} frames")

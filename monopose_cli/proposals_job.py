@@ -11,7 +11,10 @@ Also :func:`proposal_accuracy` (the benchmark figure against a truth file) and
 """
 from __future__ import annotations
 
+import contextlib
 import json
+import os
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -60,6 +63,35 @@ def probe_video(path: Path, camera: Camera, max_sample: int = 25
     path = Path(path)
     if not path.is_file():
         raise InputError(f"{path}: video file not found")
+    with _quiet_stderr():   # OpenCV's readers print about files they cannot parse
+        return _probe(path, camera, max_sample)
+
+
+@contextlib.contextmanager
+def _quiet_stderr():
+    """Silence file descriptor 2 (C-level stderr) for the duration.
+
+    OpenCV's AVI/MJPG parser writes e.g. "Unexpected element. Expected: LIST. Got: JUNK."
+    straight to stderr when a file is truncated or not a video; the checks turn that
+    into one InputError line, so the noise must not reach the user.
+    """
+    try:
+        sys.stderr.flush()
+        saved = os.dup(2)
+    except (OSError, ValueError):      # no usable fd 2: nothing to silence
+        yield
+        return
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 2)
+        yield
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+        os.close(devnull)
+
+
+def _probe(path: Path, camera: Camera, max_sample: int) -> tuple[VideoInfo, np.ndarray]:
     cap = cv2.VideoCapture(str(path))
     try:
         if not cap.isOpened():

@@ -13,9 +13,16 @@
 - chunks run in joblib workers that return arrays; only the parent writes. Compute
   functions must take any randomness from :func:`frame_rng` (``SeedSequence(seed)
   .spawn`` per frame), so 1 and 2 jobs give identical results.
+
+Where the chunks run is the *backend*: joblib's default ``loky`` (worker processes on
+this machine, ``jobs`` of them), or ``dask`` (the workers of a dask.distributed
+cluster, through joblib's dask backend). :func:`use_backend` sets it for a block of
+code (the commands' ``--backend`` and ``--scheduler`` options); results are the same
+on either, since every frame's randomness comes from :func:`frame_rng`.
 """
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -29,6 +36,71 @@ import numpy as np
 from stages.errors import InputError
 
 from .artifacts import stamp
+
+
+#: The backends :func:`use_backend` knows.
+BACKENDS = ("loky", "dask")
+#: How long to try to reach a dask scheduler before giving up.
+CONNECT_TIMEOUT = "5s"
+#: The active backend: its name and, for dask, the connected ``distributed.Client``.
+_ACTIVE: dict = {"name": "loky", "client": None}
+
+
+def check_backend(name: str, scheduler: str | None) -> None:
+    """Check the ``--backend`` / ``--scheduler`` pair (one-line errors naming the option)."""
+    if name not in BACKENDS:
+        raise InputError(f"--backend: unknown backend '{name}' (expected loky or dask)")
+    if name == "dask" and not scheduler:
+        raise InputError("--scheduler: give the address of the dask scheduler "
+                         "(e.g. tcp://HOST:8786) with --backend dask")
+    if name != "dask" and scheduler:
+        raise InputError("--scheduler: only used with --backend dask")
+
+
+@contextlib.contextmanager
+def use_backend(name: str = "loky", scheduler: str | None = None):
+    """Run the per-frame work of the enclosed code on ``name``'s workers.
+
+    ``"loky"`` (the default) changes nothing: joblib's worker processes on this machine.
+    ``"dask"`` connects a ``distributed.Client`` to ``scheduler`` (e.g.
+    ``tcp://HOST:8786``, failing after :data:`CONNECT_TIMEOUT`) and makes it joblib's
+    backend for the block, so :func:`run_per_frame` (and any other joblib ``Parallel``
+    inside) sends its chunks to the cluster; ``jobs`` is then the cluster's business.
+    The workers must be able to import monopose (``pip install -e .`` on each).
+
+    Yields the client (None for loky). Raises :class:`InputError` naming ``--backend``
+    or ``--scheduler`` for an unknown backend, a missing or unreachable scheduler.
+    """
+    check_backend(name, scheduler)
+    if name == "loky":
+        yield None
+        return
+    try:
+        from distributed import Client
+    except ImportError:
+        raise InputError("--backend dask: dask.distributed is not installed (pip install "
+                         "'monopose[distributed]')") from None
+    try:
+        client = Client(scheduler, timeout=CONNECT_TIMEOUT, set_as_default=False)
+    except Exception as exc:  # OSError (timeout, refused), ValueError (bad address), ...
+        why = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+        raise InputError(f"--scheduler: cannot reach the dask scheduler at {scheduler} "
+                         f"({why})") from None
+    from joblib import parallel_config
+    previous = dict(_ACTIVE)
+    try:
+        with parallel_config(backend="dask", client=client):
+            _ACTIVE.update(name="dask", client=client)
+            yield client
+    finally:
+        _ACTIVE.clear()
+        _ACTIVE.update(previous)
+        client.close()
+
+
+def active_backend() -> str:
+    """The name of the backend in use (``"loky"`` or ``"dask"``)."""
+    return _ACTIVE["name"]
 
 
 def config_hash(config: dict) -> str:
@@ -179,7 +251,9 @@ def _run_chunks(f: h5py.File, chunks: list[list[int]], compute, datasets: dict, 
     total = sum(len(c) for c in chunks)
     with tqdm(total=total, desc=stage, unit="frame", file=sys.stderr,
               disable=not progress, leave=False) as bar:
-        if jobs == 1 or len(chunks) == 1:
+        if _ACTIVE["name"] == "dask":
+            results = _dask_results(compute, chunks)
+        elif jobs == 1 or len(chunks) == 1:
             results = (compute(c) for c in chunks)
         else:
             results = Parallel(n_jobs=jobs, return_as="generator")(
@@ -187,6 +261,20 @@ def _run_chunks(f: h5py.File, chunks: list[list[int]], compute, datasets: dict, 
         for frames, res in zip(chunks, results):
             _write_chunk(f, frames, res, datasets)
             bar.update(len(frames))
+
+
+def _run_chunk(compute, frames: list[int]) -> dict:
+    return compute(frames)
+
+
+def _dask_results(compute, chunks: list[list[int]]):
+    """The chunks' results, in order, computed on the dask cluster. ``compute`` (which
+    holds the stage's inputs) is scattered to the workers once rather than shipped
+    with every chunk."""
+    from joblib import Parallel, delayed, parallel_config
+    with parallel_config(backend="dask", client=_ACTIVE["client"], scatter=[compute]):
+        parallel = Parallel(return_as="generator")
+    return parallel(delayed(_run_chunk)(compute, c) for c in chunks)
 
 
 def _write_chunk(f: h5py.File, frames: list[int], res: dict, datasets: dict) -> None:

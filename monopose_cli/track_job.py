@@ -17,7 +17,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from stages import chamfer, track3d
+from stages import chamfer, fit2d, track3d
 from stages.body.skeleton import MARKER_NAMES, forward_kinematics
 from stages.errors import InputError
 from stages.features import compute_features
@@ -68,6 +68,43 @@ def frame_features(video: Path, background: np.ndarray, n_frames: int,
     return feats
 
 
+@dataclass
+class RefineTask:
+    """Fit a chunk of tracked poses to their frames (runs in a worker)."""
+
+    camera: object
+    chamfer_config: chamfer.ChamferConfig
+    config: track3d.TrackConfig
+
+    def __call__(self, poses: np.ndarray, feats: list) -> np.ndarray:
+        return np.stack([fit2d.refine_to_image(Y[None], self.camera, f, self.chamfer_config,
+                                               self.config.refine_sigma_px,
+                                               self.config.refine_iter)[0]
+                         for Y, f in zip(poses, feats)])
+
+
+def refine_poses(poses: np.ndarray, camera, feats: list, chamfer_config, config, jobs: int,
+                 progress: bool) -> np.ndarray:
+    """Each tracked pose (T, 47) fitted to its frame's silhouette and edges, with the
+    smoothed pose as the prior mean (:func:`stages.fit2d.refine_to_image`)."""
+    from joblib import Parallel, delayed
+    from tqdm import tqdm
+    task = RefineTask(camera, chamfer_config, config)
+    T = len(poses)
+    chunks = [list(range(i, min(i + 8, T))) for i in range(0, T, 8)]
+    out = np.empty_like(poses)
+    with tqdm(total=T, desc="track: refine", unit="frame", file=sys.stderr,
+              disable=not progress, leave=False) as bar:
+        calls = [delayed(task)(poses[c], [feats[t] for t in c]) for c in chunks]
+        results = (task(poses[c], [feats[t] for t in c]) for c in chunks) \
+            if jobs == 1 or len(chunks) == 1 else \
+            Parallel(n_jobs=jobs, return_as="generator")(calls)
+        for c, r in zip(chunks, results):
+            out[c] = r
+            bar.update(len(c))
+    return track3d.normalise_pose(out)
+
+
 def read_moe(run_dir: Path) -> tuple[np.ndarray, np.ndarray, str]:
     """The expected poses (T, 47), proposal samples (T, S, 47) and hash of RUN/moe.h5."""
     with artifacts.open_artifact(Path(run_dir) / "moe.h5", "predict-moe") as f:
@@ -112,13 +149,21 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
 
     res = track3d.track(samples, expected, rates, fps, loglik, config,
                         np.random.default_rng(config.seed))
-    write_track(out, res, cfg, inputs, fps)
+    smoothed = res.pose
+    if config.refine_iter > 0:
+        res.pose = refine_poses(res.pose, camera, feats, chamfer_config, config, jobs,
+                                progress)
+        res.log_likelihood = np.array([loglik(t, res.pose[t][None])[0]
+                                       for t in range(len(res.pose))])
+    write_track(out, res, cfg, inputs, fps, smoothed)
     return {"out": str(out), "frames": len(expected), "cached": False}
 
 
 def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
-                fps: float) -> None:
-    """The FORMATS.md tracking artifact, written atomically."""
+                fps: float, smoothed: np.ndarray | None = None) -> None:
+    """The FORMATS.md tracking artifact, written atomically: ``pose`` and ``markers3d``
+    are the reported (refined) poses, ``smoothed/pose`` the belief means before the
+    image fit."""
     markers = forward_kinematics(res.pose).markers * 1e3
     with artifacts.atomic_h5(out) as f:
         artifacts.stamp(f, STAGE, cfg, inputs)
@@ -131,4 +176,6 @@ def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
                          .astype(np.float32))
         f.create_dataset("weights", data=res.weights.astype(np.float32))
         f.create_dataset("log_likelihood", data=res.log_likelihood)
+        if smoothed is not None:
+            f.create_dataset("smoothed/pose", data=smoothed)
         f.create_dataset("done", data=np.ones(len(res.pose), bool))

@@ -198,6 +198,54 @@ def outline_visibility(points: np.ndarray, ends: np.ndarray, radii: np.ndarray,
     return ~np.any(inside & nearer, axis=-1)
 
 
+def _bilinear(image: np.ndarray, pts: np.ndarray, outside: float) -> np.ndarray:
+    """Bilinear values of ``image`` at points (..., 2) (pixel centres at i + 0.5), so
+    the residuals of :func:`chamfer_residuals` are smooth in the pose; ``outside`` off
+    the image."""
+    H, W = image.shape
+    x = np.nan_to_num(pts[..., 0], nan=-10.0) - 0.5
+    y = np.nan_to_num(pts[..., 1], nan=-10.0) - 0.5
+    ok = (x >= 0) & (x <= W - 1) & (y >= 0) & (y <= H - 1)
+    x, y = np.clip(x, 0, W - 1.001), np.clip(y, 0, H - 1.001)
+    x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
+    fx, fy = x - x0, y - y0
+    v = (image[y0, x0] * (1 - fx) * (1 - fy) + image[y0, x0 + 1] * fx * (1 - fy)
+         + image[y0 + 1, x0] * (1 - fx) * fy + image[y0 + 1, x0 + 1] * fx * fy)
+    return np.where(ok, v, outside)
+
+
+def chamfer_residuals(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
+                      config: ChamferConfig = ChamferConfig()) -> np.ndarray:
+    """The Chamfer terms as one residual vector per pose, for least-squares refinement.
+
+    Every sample point's truncated distance (bilinear, so smooth in Y), each term's
+    points scaled by sqrt(weight / count) so that the squared residuals weigh the three
+    terms as :func:`log_likelihood` does; occluded outline points get 0.
+
+    Returns
+    -------
+    ndarray of shape (N, R), pixels
+    """
+    Y = np.atleast_2d(Y)
+    tau = config.truncate_px
+    ends, radii, depth = projected_parts(Y, camera)
+    N = len(Y)
+    inner = part_points(ends, radii, config.along,
+                        np.linspace(-0.6, 0.6, config.across)).reshape(N, -1, 2)
+    r_sil = np.minimum(_bilinear(feats.fg_dist, inner, tau), tau)
+    outline = part_points(ends, radii, config.along, np.array([-1.0, 1.0])).reshape(N, -1, 2)
+    visible = outline_visibility(outline, ends, radii, depth)
+    r_edge = np.minimum(_bilinear(feats.edge_dist, outline, tau), tau) * visible
+    parts = [r_sil * np.sqrt(config.silhouette_weight / r_sil.shape[1]),
+             r_edge * np.sqrt(config.edge_weight / r_edge.shape[1])]
+    if len(feats.fg_points):
+        pts = np.broadcast_to(feats.fg_points, (N, *feats.fg_points.shape))
+        r_cov = np.minimum(np.maximum(segment_distance(pts, ends, radii).min(-1), 0), tau)
+        parts.append(r_cov * np.sqrt(config.coverage_weight / r_cov.shape[1]))
+    r = np.concatenate(parts, axis=1)
+    return np.where(np.all(np.isfinite(ends), axis=(1, 2, 3))[:, None], r, tau)
+
+
 # ------------------------------------------------------------------ likelihood
 def chamfer_costs(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
                   config: ChamferConfig = ChamferConfig()) -> dict[str, np.ndarray]:

@@ -64,14 +64,6 @@ def observed_points(ends: np.ndarray) -> np.ndarray:
         return np.where(count > 0, total / count, np.nan)
 
 
-def _residuals(Y0, delta, camera, obs, sigma_px, sigma_prior):
-    Y = apply_delta(Y0, delta)
-    pts = forward_kinematics(Y).points                          # (N, 16, 3)
-    r2d = (camera.project(pts) - obs) / sigma_px
-    r2d = np.nan_to_num(r2d, nan=0.0).reshape(len(Y), -1)
-    return np.concatenate([r2d, delta / sigma_prior], axis=1)
-
-
 def prior_sigmas(sigma_xi: float = 0.3, sigma_rot: float = 0.35) -> np.ndarray:
     """Prior standard deviations (28,): metres for the root, radians for rotations."""
     return np.concatenate([np.full(n, sigma_xi if name == "xi" else sigma_rot)
@@ -99,21 +91,54 @@ def refine_to_2d(Y0: np.ndarray, ends: np.ndarray, camera: Camera, sigma_px: flo
     -------
     ndarray of shape (N, 47)
     """
+    obs = observed_points(ends)
+
+    def residuals(Y: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        pts = forward_kinematics(Y).points                          # (n, 16, 3)
+        r2d = (camera.project(pts) - obs[rows]) / sigma_px
+        return np.nan_to_num(r2d, nan=0.0).reshape(len(Y), -1)
+
+    return refine(Y0, residuals, sigma_prior, n_iter, eps)
+
+
+def refine(Y0: np.ndarray, residuals, sigma_prior: np.ndarray | None = None,
+           n_iter: int = 15, eps: float = 1e-5) -> np.ndarray:
+    """Levenberg-Marquardt on E(delta) = ||r(Y0 (+) delta)||^2 + ||delta / sigma_prior||^2.
+
+    Parameters
+    ----------
+    Y0 : ndarray of shape (N, 47)
+        Initial poses and prior means.
+    residuals : callable
+        ``residuals(Y (n, 47), rows (n,)) -> (n, R)``: the data residuals of poses Y,
+        where ``rows`` tells which of the N problems each pose belongs to.
+    sigma_prior : ndarray of shape (28,), default :func:`prior_sigmas`
+    n_iter : int
+    eps : float
+        Forward-difference step.
+
+    Returns
+    -------
+    ndarray of shape (N, 47)
+    """
     Y0 = np.asarray(Y0, float)
     sigma_prior = prior_sigmas() if sigma_prior is None else sigma_prior
-    obs = observed_points(ends)
     N = len(Y0)
+    rows = np.arange(N)
+
+    def res(Yb, delta, rws):
+        return np.concatenate([residuals(apply_delta(Yb, delta), rws),
+                               delta / sigma_prior], axis=1)
+
     delta = np.zeros((N, N_DOF))
     mu = np.full(N, 1e-2)
-    res = lambda d: _residuals(Y0, d, camera, obs, sigma_px, sigma_prior)
-    r = res(delta)
+    r = res(Y0, delta, rows)
     cost = np.sum(r * r, axis=1)
     for _ in range(n_iter):
-        # forward-difference Jacobian of all frames in one batch of N * 28 poses
+        # forward-difference Jacobian of all problems in one batch of N * 28 poses
         steps = np.repeat(delta[:, None], N_DOF, axis=1) + eps * np.eye(N_DOF)[None]
-        Yb = np.repeat(Y0, N_DOF, axis=0)
-        rb = _residuals(Yb, steps.reshape(-1, N_DOF), camera,
-                        np.repeat(obs, N_DOF, axis=0), sigma_px, sigma_prior)
+        rb = res(np.repeat(Y0, N_DOF, axis=0), steps.reshape(-1, N_DOF),
+                 np.repeat(rows, N_DOF))
         J = (rb.reshape(N, N_DOF, -1) - r[:, None]) / eps        # (N, 28, R)
         JtJ = np.einsum("nir,njr->nij", J, J)
         Jtr = np.einsum("nir,nr->ni", J, r)
@@ -121,7 +146,7 @@ def refine_to_2d(Y0: np.ndarray, ends: np.ndarray, camera: Camera, sigma_px: flo
                                     + 1e-9 * np.eye(N_DOF))
         step = -np.linalg.solve(JtJ + damp, Jtr[..., None])[..., 0]
         cand = delta + step
-        r_new = res(cand)
+        r_new = res(Y0, cand, rows)
         cost_new = np.sum(r_new * r_new, axis=1)
         better = cost_new < cost
         delta = np.where(better[:, None], cand, delta)
@@ -131,3 +156,28 @@ def refine_to_2d(Y0: np.ndarray, ends: np.ndarray, camera: Camera, sigma_px: flo
     Y = apply_delta(Y0, delta)
     Y[:, 3:] = quat.align_signs(Y[:, 3:].reshape(N, 11, 4)).reshape(N, 44)
     return Y
+
+
+def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: float = 1.0,
+                    n_iter: int = 10, sigma_prior: np.ndarray | None = None) -> np.ndarray:
+    """Fit poses of one frame to its image: least squares on the Chamfer residuals of
+    :func:`stages.chamfer.chamfer_residuals` (silhouette, coverage, visible edges),
+    pulled toward Y0 by the prior.
+
+    Parameters
+    ----------
+    Y0 : ndarray of shape (N, 47)
+        Starting poses and prior means (e.g. the tracked pose), world frame.
+    feats : stages.chamfer.ChamferFeatures
+        The frame's distance maps.
+    config : stages.chamfer.ChamferConfig
+    sigma_px : float
+        Residuals are divided by it (pixels).
+
+    Returns
+    -------
+    ndarray of shape (N, 47)
+    """
+    from .chamfer import chamfer_residuals
+    return refine(Y0, lambda Y, rows: chamfer_residuals(Y, camera, feats, config) / sigma_px,
+                  sigma_prior, n_iter)

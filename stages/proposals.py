@@ -414,9 +414,11 @@ def make_grid(features: Features, config: ProposalConfig,
     H, W = features.shape
     mask = features.fg > config.fg_min
     ys, xs = np.nonzero(mask)
+    coarse = 1
     if len(xs) < 10:  # nothing moving: search the whole image coarsely
         x0, y0, x1, y1 = 0, 0, W, H
         mask = np.ones_like(mask)
+        coarse = 8    # at the fine stride: 12 s and 0.7 GB for one empty frame
     else:
         x0, x1 = xs.min(), xs.max() + 1
         y0, y1 = ys.min(), ys.max() + 1
@@ -444,7 +446,7 @@ def make_grid(features: Features, config: ProposalConfig,
                   borderMode=cv2.BORDER_CONSTANT)
         rr = cv2.warpAffine(lr, A, borderValue=float(np.log(EPS / (1 - EPS))), **kw)
         rm = cv2.warpAffine(m8, A, flags=cv2.INTER_NEAREST, dsize=kw["dsize"])
-        st = config.stride
+        st = config.stride * coarse
         cy, cx = np.nonzero(rm[::st, ::st])
         centres = np.stack([cx * st, cy * st], axis=-1).astype(np.float64)
         # image coordinates of the full frame: p = Rm^T (q - off) + (x0, y0)

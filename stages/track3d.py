@@ -41,6 +41,8 @@ class TrackConfig:
     min_std: float = 0.002          # floor of every temporal standard deviation
     estimate: str = "mean"          # the reported pose: belief "mean" or "map"
     ground_sigma_m: float = 0.0     # lowest ankle near its standing height (0: off)
+    refine_iter: int = 10           # LM iterations fitting each tracked pose to its image
+    refine_sigma_px: float = 1.0    # the image residuals' scale in that fit
     seed: int = 0
 
 

@@ -1,0 +1,13 @@
+"""The ``--backend`` and ``--scheduler`` options of the per-frame commands (proposals,
+nbp2d, predict-moe, track, infer); :func:`monopose_cli.runner.use_backend` acts on them."""
+from __future__ import annotations
+
+import typer
+
+BackendOpt = typer.Option("loky", "--backend",
+                          help="Where the per-frame work runs: loky (worker processes on "
+                               "this machine, --jobs of them) or dask (the workers of a "
+                               "dask.distributed cluster at --scheduler; same results).")
+SchedulerOpt = typer.Option(None, "--scheduler",
+                            help="Address of the dask scheduler, e.g. tcp://HOST:8786 "
+                                 "(with --backend dask).")
