@@ -165,12 +165,15 @@ def train_limbs(action: str = ActionOpt, config: Optional[Path] = ConfigOpt,
 def nbp2d_cmd(run: Path = typer.Argument(..., help="A run folder with proposals.h5."),
               model: Path = typer.Option(Path("build/models/body2d_walking.h5"), "--model",
                                          "-m", help="A train-limbs model."),
-              particles: int = typer.Option(100, "--particles", min=10,
-                                            help="Particles per belief."),
-              iterations: int = typer.Option(5, "--iterations", min=1,
-                                             help="PAMPAS iterations."),
-              views: int = typer.Option(2, "--views", min=1, max=8,
-                                        help="Views solved in full per frame."),
+              action: str = typer.Option("walking", "--action", "-a",
+                                         help="Whose config [nbp2d] to use."),
+              config: Optional[Path] = ConfigOpt,
+              particles: Optional[int] = typer.Option(None, "--particles", min=10,
+                                                      help="Particles per belief (100)."),
+              iterations: Optional[int] = typer.Option(None, "--iterations", min=1,
+                                                       help="PAMPAS iterations (5)."),
+              views: Optional[int] = typer.Option(None, "--views", min=1, max=8,
+                                                  help="Views solved in full per frame (2)."),
               figures: Optional[str] = typer.Option(None, "--figures",
                                                     help="Frames for Fig. 2 PNGs, e.g. 0,10."),
               jobs: int = typer.Option(-1, "--jobs", help="Parallel workers (-1: all cores)."),
@@ -182,12 +185,11 @@ def nbp2d_cmd(run: Path = typer.Argument(..., help="A run folder with proposals.
     """Find the person in 2D (§4.3): PAMPAS on the view-based loose-limbed model with
     occlusion-sensitive likelihoods; the view by Viterbi over the video. Writes
     RUN/nbp2d.h5 (beliefs, view posterior, most likely pose, map/markers2d)."""
-    from stages.nbp2d import Nbp2dConfig
-
     from .nbp2d_job import nbp2d_accuracy, run_nbp2d
     from .runner import use_backend
     frames = _parse_list(figures, int, "--figures") if figures else []
-    cfg = Nbp2dConfig(n_particles=particles, n_iter=iterations, views=views)
+    cfg = override(load_config(action, config), "nbp2d", "option", n_particles=particles,
+                   n_iter=iterations, views=views).nbp2d
     with use_backend(backend, scheduler):
         r = run_nbp2d(run, model, cfg, jobs, force, not quiet, list(frames))
     typer.echo(f"wrote {r['out']} ({r['frames']} frames)")

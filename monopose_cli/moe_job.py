@@ -60,6 +60,10 @@ def run_predict_moe(run_dir: Path, model_path: Path, config: MoeRunConfig, jobs:
     run_dir = Path(run_dir)
     _, camera, _, info = read_run_inputs(run_dir)
     X_map, states, weights, nbp_hash = read_nbp2d(run_dir)
+    if len(X_map) != info.n_frames:
+        from stages.errors import InputError
+        raise InputError(f"{run_dir / 'nbp2d.h5'}: {len(X_map)} frames but the video has "
+                         f"{info.n_frames}")
     predictor, model_cfg = artifacts.load_predictor(model_path)
     cfg = {"predict_moe": dataclasses.asdict(config), "model_action": model_cfg.get("action")}
     inputs = nbp_hash + artifacts.file_hash(model_path)

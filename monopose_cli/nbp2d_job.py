@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -20,7 +21,7 @@ from stages.features import compute_features
 from stages.limbs2d import LimbModel
 
 from . import artifacts
-from .proposals_job import read_frames, read_run_inputs
+from .proposals_job import format_frames, person_mask, read_frames, read_run_inputs
 from .runner import frame_rng, run_per_frame, up_to_date
 
 FRAMES_NAME = "nbp2d_views.h5"
@@ -97,6 +98,7 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         chosen = {"states": pick("states"), "weights": pick("weights"), "map": pick("map")}
         posterior = f["posterior"][()]
     X = chosen["map"].astype(float)
+    person = person_mask(run_dir / "proposals.h5")
     markers = markers2d_from_states(X)
     with artifacts.atomic_h5(out) as f:
         artifacts.stamp(f, "nbp2d", cfg, inputs)
@@ -108,7 +110,12 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         d = f.create_dataset("map/markers2d", data=markers.astype(np.float32))
         d.attrs["names"] = json.dumps(list(MARKER_NAMES))
         d.attrs["units"] = "px"
+        f.create_dataset("person", data=person)
         f.create_dataset("done", data=np.ones(T, bool))
+    if not person.all():
+        print(f"{out}: no person found in {int((~person).sum())} of {T} frames: "
+              f"{format_frames(np.flatnonzero(~person).tolist())} (their poses are "
+              f"guesses; `person` in nbp2d.h5 marks them)", file=sys.stderr)
     written = [str(p) for p in write_figures(run_dir, video, states, chosen, figures or [])]
     return {"out": str(out), "frames": T, "figures": written, "cached": False}
 

@@ -166,11 +166,13 @@ class ProposalTask:
         imgs = read_frames(self.video, frames)
         st = np.empty((len(frames), N_PARTS, self.config.n_keep, 5), np.float32)
         sc = np.empty((len(frames), N_PARTS, self.config.n_keep), np.float32)
+        fg_px = np.empty(len(frames), np.int32)
         for k, img in enumerate(imgs):
             feats = compute_features(img, self.background)
             st[k], sc[k] = proposals_from_features(feats, self.camera, self.config,
                                                    self.colour)
-        return {"states": st, "scores": sc}
+            fg_px[k] = int(np.count_nonzero(feats.fg > 0.5))
+        return {"states": st, "scores": sc, "foreground_px": fg_px}
 
 
 def learn_colour(video: Path, background: np.ndarray, camera: Camera,
@@ -216,9 +218,39 @@ def run_proposals(video: Path, camera_path: Path, out_dir: Path,
     n = config.n_keep
     out = run_per_frame(out_dir / OUT_NAME, STAGE, cfg, inputs, info.n_frames, task,
                         {"states": ((N_PARTS, n, 5), np.float32),
-                         "scores": ((N_PARTS, n), np.float32)},
+                         "scores": ((N_PARTS, n), np.float32),
+                         "foreground_px": ((), np.int32)},
                         jobs=jobs, progress=progress, force=force)
-    return {"out": str(out), "frames": info.n_frames}
+    absent = frames_without_person(out, config.min_person_px)
+    if absent:
+        print(f"{out}: no person found in {len(absent)} of {info.n_frames} frames: "
+              f"{format_frames(absent)}", file=sys.stderr)
+    return {"out": str(out), "frames": info.n_frames, "no_person": absent}
+
+
+def person_mask(proposals_path: Path, min_person_px: int | None = None) -> np.ndarray:
+    """Per frame (T,), whether the frame shows a person: at least ``min_person_px``
+    foreground pixels (default: the proposals' own config)."""
+    import h5py
+    import json
+    with h5py.File(proposals_path, "r") as f:
+        if "foreground_px" not in f:
+            return np.ones(len(f["done"]), bool)
+        if min_person_px is None:
+            min_person_px = json.loads(f.attrs["config"])["proposals"].get("min_person_px",
+                                                                           400)
+        return f["foreground_px"][()] >= min_person_px
+
+
+def frames_without_person(proposals_path: Path, min_person_px: int | None = None
+                          ) -> list[int]:
+    return np.flatnonzero(~person_mask(proposals_path, min_person_px)).tolist()
+
+
+def format_frames(frames: list[int], limit: int = 20) -> str:
+    """'3, 4, 17' (the first ``limit`` of them, then '...')."""
+    text = ", ".join(str(t) for t in frames[:limit])
+    return text + (", ..." if len(frames) > limit else "")
 
 
 INPUTS_NAME = "inputs.json"

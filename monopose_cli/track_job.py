@@ -105,6 +105,14 @@ def refine_poses(poses: np.ndarray, camera, feats: list, chamfer_config, config,
     return track3d.normalise_pose(out)
 
 
+def read_person(run_dir: Path, n_frames: int) -> np.ndarray:
+    """nbp2d.h5's per-frame ``person`` mask (all True when absent)."""
+    with h5py.File(Path(run_dir) / "nbp2d.h5", "r") as f:
+        if "person" in f and len(f["person"]) == n_frames:
+            return f["person"][()].astype(bool)
+    return np.ones(n_frames, bool)
+
+
 def read_moe(run_dir: Path) -> tuple[np.ndarray, np.ndarray, str]:
     """The expected poses (T, 47), proposal samples (T, S, 47) and hash of RUN/moe.h5."""
     with artifacts.open_artifact(Path(run_dir) / "moe.h5", "predict-moe") as f:
@@ -141,7 +149,11 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
         predictor, _ = artifacts.load_predictor(model_path)
         ground = predictor.ground_height
 
+    person = read_person(run_dir, len(expected))
+
     def loglik(t: int, Y: np.ndarray) -> np.ndarray:
+        if not person[t]:       # no person in the image: the temporal model bridges it
+            return np.zeros(len(Y))
         ll = chamfer.log_likelihood(Y, camera, feats[t], chamfer_config)
         if ground is not None:
             ll = ll + track3d.ground_log_prior(Y, ground, config.ground_sigma_m)
@@ -151,8 +163,9 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
                         np.random.default_rng(config.seed))
     smoothed = res.pose
     if config.refine_iter > 0:
-        res.pose = refine_poses(res.pose, camera, feats, chamfer_config, config, jobs,
-                                progress)
+        refined = refine_poses(res.pose, camera, feats, chamfer_config, config, jobs,
+                               progress)
+        res.pose = np.where(person[:, None], refined, res.pose)
         res.log_likelihood = np.array([loglik(t, res.pose[t][None])[0]
                                        for t in range(len(res.pose))])
     write_track(out, res, cfg, inputs, fps, smoothed)

@@ -350,6 +350,9 @@ class ProposalConfig:
         Weight of the colour term in the second pass (0: silhouette only).
     colour_frames : int
         Frames of the first (silhouette-only) pass that fit the colour model.
+    min_person_px : int
+        A frame with fewer foreground pixels (p(fg) > 0.5) than this shows no person:
+        it is reported, and the later stages do not trust its image.
     """
 
     n_keep: int = 100
@@ -362,6 +365,7 @@ class ProposalConfig:
     nms_px: float = 4.0
     nms_fraction: float = 0.3
     fg_min: float = 0.5
+    min_person_px: int = 400
     colour_weight: float = 0.0
     colour_frames: int = 8
 

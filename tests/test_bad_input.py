@@ -284,6 +284,7 @@ def test_frames_without_a_person_do_not_crash(fx, tmp_path):
     r = monopose("proposals", video, "--camera", seq / "camera.json", "--background",
                  seq / "background.png", "--out", run, "--jobs", "1", "--quiet")
     assert r.returncode == 0, r.stderr
+    assert "no person found in 2 of" in r.stderr and "frames: 1, 2" in r.stderr
     with h5py.File(run / "proposals.h5") as f:
         states, scores, done = f["states"][()], f["scores"][()], f["done"][()]
     assert done.all() and len(done) == len(frames)
@@ -303,5 +304,8 @@ def test_frames_without_a_person_do_not_crash(fx, tmp_path):
                  "--iterations", "1", "--views", "1", "--jobs", "1", "--quiet")
     assert r.returncode == 0, r.stderr
     with h5py.File(run / "nbp2d.h5") as f:
-        m2d, done = f["map/markers2d"][()], f["done"][()]
+        m2d, done, found = f["map/markers2d"][()], f["done"][()], f["person"][()]
     assert done.all() and m2d.shape == (len(frames), 15, 2) and np.isfinite(m2d).all()
+    # the frames without a person are reported, per frame, and marked
+    np.testing.assert_array_equal(np.flatnonzero(~found), empty)
+    assert "no person found in 2 of" in r.stderr and "frames: 1, 2" in r.stderr
