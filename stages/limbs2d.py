@@ -33,8 +33,10 @@ REL_DIM = 5
 
 
 def wrap_angle(a: np.ndarray) -> np.ndarray:
-    """Angles wrapped to [-pi, pi)."""
-    return (np.asarray(a) + np.pi) % (2 * np.pi) - np.pi
+    """Angles wrapped to [-pi, pi) (floor rather than %, several times faster)."""
+    a = np.asarray(a)
+    two_pi = a.dtype.type(2 * np.pi) if a.dtype.kind == "f" else 2 * np.pi
+    return a - two_pi * np.floor((a + two_pi / 2) / two_pi)
 
 
 def relative_state(Xa: np.ndarray, Xb: np.ndarray) -> np.ndarray:
@@ -130,15 +132,24 @@ class LimbConditional:
                           - 0.5 * REL_DIM * np.log(2 * np.pi))
 
     def log_density(self, x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
-        """log psi(x_to[m] | x_from[n]), shape (n, m)."""
+        """log psi(x_to[m] | x_from[n]), shape (n, m).
+
+        One (n m, 5) x (5, 5) product per mixture component: z = L_c^-1 (r - mu_c),
+        log N = log w_c - log|L_c| - 5/2 log 2 pi - |z|^2 / 2, then log-sum-exp over c.
+        """
         r = relative_state(x_from[:, None], x_to[None]).astype(np.float32)   # (n, m, 5)
-        d = r[:, :, None, :] - self.means.astype(np.float32)                # (n, m, C, 5)
-        d[..., 2] = wrap_angle(d[..., 2])
-        z = np.matmul(d[..., None, :], self._prec_chol_t)[..., 0, :]       # L^-1 d
-        q = self._log_norm.astype(np.float32) - 0.5 * np.einsum("nmci,nmci->nmc", z, z)
-        top = q.max(axis=-1)
-        lp = top + np.log(np.exp(q - top[..., None]).sum(axis=-1))
-        return lp.astype(np.float64) + log_jacobian(x_from[:, None], x_to[None])
+        n, m = r.shape[:2]
+        r = r.reshape(n * m, REL_DIM)
+        means = self.means.astype(np.float32)
+        q = np.empty((n * m, len(self.weights)), np.float32)
+        for c in range(len(self.weights)):
+            d = r - means[c]
+            d[:, 2] = wrap_angle(d[:, 2])
+            z = d @ self._prec_chol_t[c]
+            q[:, c] = np.float32(self._log_norm[c]) - 0.5 * np.einsum("ij,ij->i", z, z)
+        top = q.max(axis=1)
+        lp = top + np.log(np.exp(q - top[:, None]).sum(axis=1))
+        return lp.reshape(n, m).astype(np.float64) + log_jacobian(x_from[:, None], x_to[None])
 
     def sample(self, x_from: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         k = rng.choice(len(self.weights), size=len(x_from), p=self.weights / self.weights.sum())
