@@ -41,6 +41,8 @@ class TrackConfig:
     min_std: float = 0.002          # floor of every temporal standard deviation
     estimate: str = "mean"          # the reported pose: belief "mean" or "map"
     ground_sigma_m: float = 0.0     # lowest ankle near its standing height (0: off)
+    outlier_weight: float = 0.0     # weight of psi^T's broad component (0: the paper's)
+    outlier_scale: float = 10.0     # its standard deviations, in units of Sigma_T's
     refine_iter: int = 10           # LM iterations fitting each tracked pose to its image
     refine_sigma_px: float = 1.0    # the image residuals' scale in that fit
     seed: int = 0
@@ -113,28 +115,39 @@ def temporal_std(rates: np.ndarray, fps: float, config: TrackConfig) -> np.ndarr
 
 @dataclass(frozen=True)
 class TemporalGaussian:
-    """psi^T(Y_t+1 | Y_t) = N(Y_t+1; Y_t, diag(std^2)), symmetric in time."""
+    """psi^T(Y_t+1 | Y_t) = (1 - eps) N(Y_t+1; Y_t, diag(std^2))
+    + eps N(Y_t+1; Y_t, diag((kappa std)^2)), symmetric in time.
+
+    With eps = 0 it is the paper's N(0, Sigma_T). A small broad component (eps > 0)
+    lets the chain leave a wrong mode: a frame whose proposals explain the image far
+    better than anything near its neighbours' beliefs is not vetoed by them.
+    """
 
     std: np.ndarray
+    outlier_weight: float = 0.0
+    outlier_scale: float = 10.0
+
+    def _log_normal(self, x_from: np.ndarray, x_to: np.ndarray, std: np.ndarray) -> np.ndarray:
+        a, b = x_from / std, x_to / std
+        sq = np.sum(a * a, 1)[:, None] + np.sum(b * b, 1)[None] - 2.0 * a @ b.T
+        return -0.5 * np.maximum(sq, 0.0) - np.sum(np.log(std)) \
+            - 0.5 * len(std) * np.log(2 * np.pi)
 
     def log_density(self, x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
-        """log N(x_to[m]; x_from[n], diag(std^2)), shape (n, m)."""
-        a, b = x_from / self.std, x_to / self.std
-        sq = np.sum(a * a, 1)[:, None] + np.sum(b * b, 1)[None] - 2.0 * a @ b.T
-        return -0.5 * np.maximum(sq, 0.0) - np.sum(np.log(self.std)) \
-            - 0.5 * len(self.std) * np.log(2 * np.pi)
+        """log psi(x_to[m] | x_from[n]), shape (n, m)."""
+        core = self._log_normal(x_from, x_to, self.std)
+        if self.outlier_weight <= 0:
+            return core
+        broad = self._log_normal(x_from, x_to, self.std * self.outlier_scale)
+        return np.logaddexp(np.log1p(-self.outlier_weight) + core,
+                            np.log(self.outlier_weight) + broad)
 
     def sample(self, x_from: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-        return x_from + rng.standard_normal(x_from.shape) * self.std
-
-
-def ground_log_prior(Y: np.ndarray, height: float, sigma: float) -> np.ndarray:
-    """log N(lowest ankle height; height, sigma^2) of poses (N, 47) on the world ground
-    plane y = 0 (FORMATS.md): a person stands on the floor most of the time."""
-    from .body.skeleton import MARKER_INDEX, forward_kinematics
-    pts = forward_kinematics(Y).points
-    low = pts[:, [MARKER_INDEX["left_ankle"], MARKER_INDEX["right_ankle"]], 1].min(axis=1)
-    return -0.5 * ((low - height) / sigma) ** 2
+        if self.outlier_weight <= 0:
+            return x_from + rng.standard_normal(x_from.shape) * self.std
+        scale = np.where(rng.random(len(x_from)) < self.outlier_weight,
+                         self.outlier_scale, 1.0)[:, None]
+        return x_from + rng.standard_normal(x_from.shape) * self.std * scale
 
 
 # ------------------------------------------------------------------ smoothing
@@ -210,8 +223,8 @@ def track(samples: np.ndarray, expected: np.ndarray, rates: np.ndarray, fps: flo
     std = temporal_std(rates, fps, config)
     bw = std * config.proposal_bandwidth
     proposals = [nbp.Proposal(S[t], np.zeros(S.shape[1]), bw) for t in range(len(S))]
-    res = smooth_chain(proposals, log_likelihood, TemporalGaussian(std), config.n_particles,
-                       rng)
+    temporal = TemporalGaussian(std, config.outlier_weight, config.outlier_scale)
+    res = smooth_chain(proposals, log_likelihood, temporal, config.n_particles, rng)
     if config.estimate == "map":
         pose = np.stack([normalise_pose(b.best()) for b in res.beliefs])
     else:

@@ -167,3 +167,17 @@ def test_occluded_outline_points_are_left_out():
     vis = chamfer.outline_visibility(pts, ends, radii, np.array([[4.0, 5.0]]))[0]
     assert vis[:40].all()
     np.testing.assert_array_equal(vis[40:], ~((bar[:, 0] > 80.5) & (bar[:, 0] < 119.5)))
+
+
+def test_temporal_mixture_density_and_samples():
+    std = np.array([0.1, 0.2])
+    k = track3d.TemporalGaussian(std, outlier_weight=0.25, outlier_scale=10.0)
+    x0, x1 = np.array([[0.0, 0.0]]), np.array([[0.05, -0.1], [2.0, 1.0]])
+    # hand-worked: 0.75 N(x; 0, std^2) + 0.25 N(x; 0, (10 std)^2), per dimension product
+    def normal(x, s):
+        return np.prod(np.exp(-0.5 * (x / s) ** 2) / (np.sqrt(2 * np.pi) * s), axis=-1)
+    want = np.log(0.75 * normal(x1, std) + 0.25 * normal(x1, 10 * std))
+    np.testing.assert_allclose(k.log_density(x0, x1)[0], want, rtol=1e-10)
+    draws = k.sample(np.zeros((40000, 2)), np.random.default_rng(0))
+    # the mixture's variance: 0.75 s^2 + 0.25 (10 s)^2
+    np.testing.assert_allclose(draws.var(0), (0.75 + 25.0) * std ** 2, rtol=0.05)
