@@ -228,7 +228,9 @@ def run_per_frame(out: Path, stage: str, config: dict, inputs_hash: str, n_frame
                 fresh = not (len(f["done"]) == n_frames and all(
                     k in f and f[k].shape == (n_frames, *s) for k, (s, _) in datasets.items()))
         if fresh:
-            _say(f"{part}: partial results of another config or inputs; starting over")
+            why = "unreadable (killed while writing?)" if ok is None else \
+                "of another config or inputs"
+            _say(f"{part}: partial results {why}; starting over")
     if fresh:
         _create_partial(part, stage, config, inputs_hash, n_frames, datasets, attrs)
     with h5py.File(part, "r+") as f:
