@@ -41,6 +41,7 @@ class TrackConfig:
     min_std: float = 0.002          # floor of every temporal standard deviation
     estimate: str = "mean"          # the reported pose: belief "mean" or "map"
     ground_sigma_m: float = 0.0     # lowest ankle near its standing height (0: off)
+    restarts: int = 4               # independent runs; the best-explained one is kept
     outlier_weight: float = 0.0     # weight of psi^T's broad component (0: the paper's)
     outlier_scale: float = 10.0     # its standard deviations, in units of Sigma_T's
     refine_iter: int = 10           # LM iterations fitting each tracked pose to its image
@@ -224,12 +225,20 @@ def track(samples: np.ndarray, expected: np.ndarray, rates: np.ndarray, fps: flo
     bw = std * config.proposal_bandwidth
     proposals = [nbp.Proposal(S[t], np.zeros(S.shape[1]), bw) for t in range(len(S))]
     temporal = TemporalGaussian(std, config.outlier_weight, config.outlier_scale)
-    res = smooth_chain(proposals, log_likelihood, temporal, config.n_particles, rng)
-    if config.estimate == "map":
-        pose = np.stack([normalise_pose(b.best()) for b in res.beliefs])
-    else:
-        pose = np.stack([belief_mean(b) for b in res.beliefs])
-    ll = np.array([log_likelihood(t, pose[t][None])[0] for t in range(len(pose))])
-    return TrackResult(pose=pose, particles=np.stack([b.x for b in res.beliefs]),
-                       weights=np.stack([b.weights for b in res.beliefs]),
-                       log_likelihood=ll)
+    best = None
+    for k in range(max(config.restarts, 1)):
+        # restart k has its own stream; restart 0 uses the caller's generator
+        g = rng if k == 0 else np.random.default_rng([config.seed, k])
+        res = smooth_chain(proposals, log_likelihood, temporal, config.n_particles, g)
+        if config.estimate == "map":
+            pose = np.stack([normalise_pose(b.best()) for b in res.beliefs])
+        else:
+            pose = np.stack([belief_mean(b) for b in res.beliefs])
+        ll = np.array([log_likelihood(t, pose[t][None])[0] for t in range(len(pose))])
+        # particle smoothing depends on its random draws; keep the run whose poses
+        # explain the images best (sum_t log phi(I_t | Y_t))
+        if best is None or ll.sum() > best.log_likelihood.sum():
+            best = TrackResult(pose=pose, particles=np.stack([b.x for b in res.beliefs]),
+                               weights=np.stack([b.weights for b in res.beliefs]),
+                               log_likelihood=ll)
+    return best
