@@ -151,6 +151,16 @@ class TemporalGaussian:
         return x_from + rng.standard_normal(x_from.shape) * self.std * scale
 
 
+def ground_log_prior(Y: np.ndarray, height: float, sigma: float) -> np.ndarray:
+    """log N(lowest ankle height; height, sigma^2) (up to a constant) of poses (N, 47)
+    on the world ground plane y = 0 (FORMATS.md): a person stands on the floor most of
+    the time."""
+    from .body.skeleton import MARKER_INDEX, forward_kinematics
+    pts = forward_kinematics(Y).points
+    low = pts[:, [MARKER_INDEX["left_ankle"], MARKER_INDEX["right_ankle"]], 1].min(axis=1)
+    return -0.5 * ((low - height) / sigma) ** 2
+
+
 # ------------------------------------------------------------------ smoothing
 def smooth_chain(proposals: Sequence[nbp.Proposal],
                  log_likelihood: Callable[[int, np.ndarray], np.ndarray],

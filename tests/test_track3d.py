@@ -181,3 +181,15 @@ def test_temporal_mixture_density_and_samples():
     draws = k.sample(np.zeros((40000, 2)), np.random.default_rng(0))
     # the mixture's variance: 0.75 s^2 + 0.25 (10 s)^2
     np.testing.assert_allclose(draws.var(0), (0.75 + 25.0) * std ** 2, rtol=0.05)
+
+
+def test_ground_prior_of_a_lifted_pose():
+    clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
+    Y = clip.Y[:1].copy()
+    from stages.body.skeleton import MARKER_INDEX, forward_kinematics
+    pts = forward_kinematics(Y).points[0]
+    low = min(pts[MARKER_INDEX["left_ankle"], 1], pts[MARKER_INDEX["right_ankle"], 1])
+    up = Y.copy()
+    up[0, 1] += 0.1                                 # 10 cm higher
+    lp = track3d.ground_log_prior(np.concatenate([Y, up]), low, 0.05)
+    np.testing.assert_allclose(lp, [0.0, -0.5 * (0.1 / 0.05) ** 2], atol=1e-9)
