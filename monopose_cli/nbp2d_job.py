@@ -83,12 +83,13 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
                       "map": f["map/X"][()]}
         written = [str(p) for p in write_figures(run_dir, video, states, chosen, figures or [])]
         return {"out": str(out), "frames": info.n_frames, "figures": written, "cached": True}
+    # chunks of 2 frames: the per-frame work is uneven, so small chunks balance the workers
     frames_path = run_per_frame(
         run_dir / FRAMES_NAME, "nbp2d-views", cfg, inputs, info.n_frames, task,
         {"views": ((k,), np.int16), "scores": ((k,), np.float64),
          "states": ((k, N_PARTS, n, 5), np.float32), "weights": ((k, N_PARTS, n), np.float32),
          "map": ((k, N_PARTS, 5), np.float32), "posterior": ((nbp2d.N_VIEWS,), np.float32)},
-        jobs=jobs, progress=progress, force=force)
+        jobs=jobs, chunk=2, progress=progress, force=force)
     with h5py.File(frames_path, "r") as f:
         views, vscores = f["views"][()].astype(int), f["scores"][()]
         path = nbp2d.choose_views(views, vscores, config.view_switch_cost,
