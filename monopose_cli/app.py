@@ -238,9 +238,9 @@ def predict_moe(input: Path = typer.Argument(..., help="A run folder with nbp2d.
     from . import jobs as jobs_mod
     if input.is_dir():
         from .moe_job import MoeRunConfig, run_predict_moe
-        from .runner import use_backend
+        from .runner import check_jobs, use_backend
         cfg = MoeRunConfig(poses_2d=poses_2d, per_pose=per_pose, seed=seed)
-        _check_jobs(jobs)
+        check_jobs(jobs)
         with use_backend(backend, scheduler):
             r = run_predict_moe(input, model, cfg, jobs, force, not quiet)
         typer.echo(f"wrote {r['out']}: {r['frames']} frames, {r['samples']} proposals each")
@@ -255,11 +255,6 @@ def predict_moe(input: Path = typer.Argument(..., help="A run folder with nbp2d.
         t = r["truth"]
         typer.echo(f"E[Y|X] against the file's true markers: {t['mean_mm']:.1f} mm absolute, "
                    f"{t['rel_mm']:.1f} mm pelvis-relative, {t['pa_mm']:.1f} mm Procrustes")
-
-
-def _check_jobs(jobs: int) -> None:
-    if jobs == 0 or jobs < -1:
-        raise MonoposeError(f"--jobs: must be -1 or a positive number, got {jobs}")
 
 
 from . import proposals_cmd  # noqa: E402

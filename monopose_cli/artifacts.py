@@ -25,18 +25,38 @@ SCHEMA_VERSION = 1
 
 
 @contextlib.contextmanager
-def atomic_h5(path: Path | str):
-    """Open ``path`` for writing through a temporary file, renamed on success."""
+def atomic_path(path: Path | str):
+    """A temporary name beside ``path`` (same extension, so writers that go by it still
+    work) to write to; renamed onto ``path`` when the block ends without error, removed
+    otherwise. A half-written file never carries the final name."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp = path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
     try:
-        with h5py.File(tmp, "w") as f:
-            yield f
+        yield tmp
         os.replace(tmp, path)
     finally:
         if tmp.exists():
             tmp.unlink()
+
+
+@contextlib.contextmanager
+def atomic_h5(path: Path | str):
+    """Open ``path`` for writing through a temporary file, renamed on success."""
+    with atomic_path(path) as tmp:
+        with h5py.File(tmp, "w") as f:
+            yield f
+
+
+def open_h5(path: Path | str, what: str = "file") -> h5py.File:
+    """Open an HDF5 file for reading; a missing or unreadable file is an InputError."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{path}: {what} not found")
+    try:
+        return h5py.File(path, "r")
+    except OSError:
+        raise InputError(f"{path}: not an HDF5 file (truncated or of another kind)") from None
 
 
 def stamp(f: h5py.File, stage: str, config: dict, inputs_hash: str) -> None:
@@ -61,13 +81,7 @@ def file_hash(*paths: Path | str) -> str:
 
 def open_artifact(path: Path | str, stage: str) -> h5py.File:
     """Open an artifact for reading, checking that it is one of ``stage``'s."""
-    path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: file not found")
-    try:
-        f = h5py.File(path, "r")
-    except OSError:
-        raise InputError(f"{path}: not an HDF5 file (truncated or of another kind)") from None
+    f = open_h5(path)
     got = f.attrs.get("stage")
     if got != stage:
         f.close()

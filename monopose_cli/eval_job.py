@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -142,13 +141,7 @@ def read_truth(path: Path | str) -> Truth:
     """A FORMATS.md truth file: ``markers`` (T, 15, 3) mm with the 15 ``names``, and the
     optional ``markers2d`` (T, 15, 2) px and ``fps``."""
     path = Path(path)
-    if not path.is_file():
-        raise InputError(f"{path}: truth file not found")
-    try:
-        f = h5py.File(path, "r")
-    except OSError:
-        raise InputError(f"{path}: not an HDF5 file (truncated or of another kind)") from None
-    with f:
+    with artifacts.open_h5(path, "truth file") as f:
         markers = _array(f, path, "markers", (len(MARKER_NAMES), 3))
         check_names(path, "markers", f["markers"].attrs.get("names", f.attrs.get("names")))
         markers2d = None
@@ -242,11 +235,6 @@ def stage_metrics(stages: dict[str, np.ndarray], truth: Truth) -> tuple[dict, li
 
 
 # ---------------------------------------------------------------------- figures
-def _atomic_path(path: Path) -> Path:
-    """A temporary name next to ``path`` with the same extension."""
-    return path.with_name(f".{path.stem}.tmp-{os.getpid()}{path.suffix}")
-
-
 def plot_per_frame(results: dict, path: Path, title: str) -> Path:
     """Fig. 6 style: per-frame absolute error of the 3D stages (mm), the 2D error of
     nbp2d (px) and the per-marker absolute error (mm), one panel each as present."""
@@ -285,15 +273,11 @@ def plot_per_frame(results: dict, path: Path, title: str) -> Path:
             ax.set_xlabel("frame")
         ax.legend(fontsize=8)
     fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _atomic_path(path)
     try:
-        fig.savefig(tmp, dpi=100, format="png")
-        os.replace(tmp, path)
+        with artifacts.atomic_path(path) as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
     finally:
         plt.close(fig)
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
@@ -396,15 +380,9 @@ def tile_grid(tiles: list[np.ndarray], columns: int = 6, tile_height: int = 240
 
 
 def _write_image(path: Path, img: np.ndarray) -> Path:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _atomic_path(path)
-    try:
+    with artifacts.atomic_path(path) as tmp:
         if not cv2.imwrite(str(tmp), img):
             raise InputError(f"{path}: cannot write the image")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 
@@ -490,35 +468,28 @@ def write_overlay_grid(ov: Overlay, path: Path) -> Path:
 
 def write_overlay_video(ov: Overlay, path: Path) -> Path:
     """The overlay on every frame, as an MJPG AVI."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = _atomic_path(path)
     writer = None
-    try:
-        n = 0
-        for t, img in enumerate(iter_video(ov.video)):
-            if t >= len(ov.estimate_px):
-                break
-            if writer is None:
-                writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"MJPG"), ov.fps,
-                                         (img.shape[1], img.shape[0]))
-                if not writer.isOpened():
-                    raise InputError(f"{path}: cannot open an MJPG video writer")
-            writer.write(overlay_frame(img, ov.estimate_px[t],
-                                       None if ov.truth_px is None else ov.truth_px[t],
-                                       _label(ov, t)))
-            n += 1
-        if writer is not None:
-            writer.release()
-            writer = None
+    with artifacts.atomic_path(path) as tmp:
+        try:
+            n = 0
+            for t, img in enumerate(iter_video(ov.video)):
+                if t >= len(ov.estimate_px):
+                    break
+                if writer is None:
+                    writer = cv2.VideoWriter(str(tmp), cv2.VideoWriter_fourcc(*"MJPG"),
+                                             ov.fps, (img.shape[1], img.shape[0]))
+                    if not writer.isOpened():
+                        raise InputError(f"{path}: cannot open an MJPG video writer")
+                writer.write(overlay_frame(img, ov.estimate_px[t],
+                                           None if ov.truth_px is None else ov.truth_px[t],
+                                           _label(ov, t)))
+                n += 1
+        finally:
+            if writer is not None:
+                writer.release()
         if n != len(ov.estimate_px):
             raise InputError(f"{ov.video}: could read only {n} of {len(ov.estimate_px)} "
                              "frames")
-        os.replace(tmp, path)
-    finally:
-        if writer is not None:
-            writer.release()
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 

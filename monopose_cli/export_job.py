@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -21,7 +20,7 @@ from stages.body.skeleton import JOINTS, MARKER_NAMES, Y_DIM, forward_kinematics
 from stages.bvh import bvh_text
 from stages.errors import InputError
 
-from .artifacts import open_artifact
+from .artifacts import atomic_path, open_artifact
 
 #: ``--stage`` -> (the artifact's stage attribute, its default file name, pose dataset).
 STAGES = {"track": ("track", "track.h5", "pose"),
@@ -164,17 +163,11 @@ def _check_output(path: Path, option: str) -> None:
 
 def write_text_atomic(path: Path, text: str) -> None:
     """Write ``text`` to a temporary file beside ``path``, then rename it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        with open(tmp, "w", newline="\n") as fh:
+        with atomic_path(path) as tmp, open(tmp, "w", newline="\n") as fh:
             fh.write(text)
-        os.replace(tmp, path)
     except OSError as exc:
         raise InputError(f"{path}: cannot write ({exc.strerror})") from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
 
 
 def run_export(input_path: Path, bvh: Path | None, csv: Path | None,

@@ -268,7 +268,6 @@ def predict_moe(input_path: Path, model_path: Path, camera_path: Path, out: Path
     rng = np.random.default_rng(seed)
     samples = predictor.sample(X, camera, n_samples, rng)
     markers = forward_kinematics(expected).markers * 1000
-    import h5py
     with artifacts.atomic_h5(out) as f:
         artifacts.stamp(f, "predict-moe", {"model": cfg, "samples": n_samples, "seed": seed},
                         artifacts.file_hash(input_path, model_path, camera_path))

@@ -15,7 +15,7 @@ from stages.lift3d import BeliefSampling as MoeRunConfig
 from stages.lift3d import PosePredictor, proposals_from_beliefs
 
 from . import artifacts
-from .proposals_job import read_run_inputs
+from .proposals_job import check_frame_count, read_run_inputs
 from .runner import frame_rng, run_per_frame
 
 OUT_NAME = "moe.h5"
@@ -60,10 +60,7 @@ def run_predict_moe(run_dir: Path, model_path: Path, config: MoeRunConfig, jobs:
     run_dir = Path(run_dir)
     _, camera, _, info = read_run_inputs(run_dir)
     X_map, states, weights, nbp_hash = read_nbp2d(run_dir)
-    if len(X_map) != info.n_frames:
-        from stages.errors import InputError
-        raise InputError(f"{run_dir / 'nbp2d.h5'}: {len(X_map)} frames but the video has "
-                         f"{info.n_frames}")
+    check_frame_count(run_dir / "nbp2d.h5", len(X_map), info)
     predictor, model_cfg = artifacts.load_predictor(model_path)
     cfg = {"predict_moe": dataclasses.asdict(config), "model_action": model_cfg.get("action")}
     inputs = nbp_hash + artifacts.file_hash(model_path)

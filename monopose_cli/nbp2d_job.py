@@ -21,7 +21,7 @@ from stages.features import compute_features
 from stages.limbs2d import LimbModel
 
 from . import artifacts
-from .proposals_job import format_frames, person_mask, read_frames, read_run_inputs
+from .proposals_job import check_frame_count, format_frames, person_mask, read_frames, read_run_inputs
 from .runner import frame_rng, run_per_frame, up_to_date
 
 FRAMES_NAME = "nbp2d_views.h5"
@@ -67,9 +67,7 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
     run_dir = Path(run_dir)
     video, camera, background, info = read_run_inputs(run_dir)
     states, scores, prop_hash = read_proposals(run_dir)
-    if len(states) != info.n_frames:
-        raise InputError(f"{run_dir / 'proposals.h5'}: {len(states)} frames but the video "
-                         f"has {info.n_frames}")
+    check_frame_count(run_dir / "proposals.h5", len(states), info)
     model, model_cfg = artifacts.load_limb_model(model_path)
     k, n = 2 * config.views, config.n_particles     # each view and its mirror
     cfg = {"nbp2d": dataclasses.asdict(config), "model_action": model_cfg.get("action")}
@@ -119,14 +117,6 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
               f"guesses; `person` in nbp2d.h5 marks them)", file=sys.stderr)
     written = [str(p) for p in write_figures(run_dir, video, states, chosen, figures or [])]
     return {"out": str(out), "frames": T, "figures": written, "cached": False}
-
-    try:
-        with h5py.File(path, "r") as f:
-            return (f.attrs.get("stage") == stage and f.attrs.get("inputs_hash") == inputs
-                    and f.attrs.get("config_hash") == config_hash(cfg)
-                    and len(f["done"]) == n_frames and bool(f["done"][()].all()))
-    except (OSError, KeyError):
-        return False
 
 
 # ---------------------------------------------------------------------- figures

@@ -1,7 +1,6 @@
 """The ``track`` and ``infer`` commands: parse the options, call the jobs."""
 from __future__ import annotations
 
-import dataclasses
 from pathlib import Path
 from typing import Optional
 
@@ -10,11 +9,7 @@ import typer
 from .backend_opts import BackendOpt, SchedulerOpt
 from .config import load_config, override
 from .errors import MonoposeError
-
-
-def _check_jobs(jobs: int) -> None:
-    if jobs == 0 or jobs < -1:
-        raise MonoposeError(f"--jobs: must be -1 or a positive number, got {jobs}")
+from .runner import check_jobs
 
 
 def _truth_line(run: Path, truth: Path) -> str:
@@ -57,7 +52,7 @@ def register(app: typer.Typer) -> None:
         markers3d T x 15 x 3 mm world, samples, weights)."""
         from .runner import use_backend
         from .track_job import run_track
-        _check_jobs(jobs)
+        check_jobs(jobs)
         cfg = override(load_config(action, config), "track", "--particles",
                        n_particles=particles)
         with use_backend(backend, scheduler):
@@ -93,7 +88,7 @@ def register(app: typer.Typer) -> None:
         predict-moe -> track into one run folder, each stage cached and resumable."""
         from .infer_job import run_infer
         from .runner import use_backend
-        _check_jobs(jobs)
+        check_jobs(jobs)
         from stages.mocap import ACTIONS
         if model not in ACTIONS:    # load_config would blame --action, not infer's option
             raise MonoposeError(f"--model: unknown action '{model}' "

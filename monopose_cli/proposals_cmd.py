@@ -32,12 +32,9 @@ def register(app: typer.Typer) -> None:
         """Limb proposals (§4.1): per frame and part the 100 most likely 2D part states
         (u, v, phi, s, f) under the silhouette likelihood, into RUN/proposals.h5
         (states T x 10 x 100 x 5, scores T x 10 x 100)."""
-        from stages.errors import InputError
-
         from . import proposals_job
-        from .runner import use_backend
-        if jobs == 0 or jobs < -1:
-            raise InputError(f"--jobs: must be -1 or a positive number, got {jobs}")
+        from .runner import check_jobs, use_backend
+        check_jobs(jobs)
         with use_backend(backend, scheduler):
             r = proposals_job.run_proposals(video, camera, out, background, jobs=jobs,
                                             force=force, progress=not quiet)

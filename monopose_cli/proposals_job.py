@@ -231,8 +231,6 @@ def run_proposals(video: Path, camera_path: Path, out_dir: Path,
 def person_mask(proposals_path: Path, min_person_px: int | None = None) -> np.ndarray:
     """Per frame (T,), whether the frame shows a person: at least ``min_person_px``
     foreground pixels (default: the proposals' own config)."""
-    import h5py
-    import json
     with h5py.File(proposals_path, "r") as f:
         if "foreground_px" not in f:
             return np.ones(len(f["done"]), bool)
@@ -261,23 +259,23 @@ def write_run_inputs(out_dir: Path, video: Path, camera_path: Path, background: 
                      source: str) -> None:
     """``RUN/inputs.json`` (the video and camera of the run) and ``RUN/background.png``
     (the background the features use, given or estimated), for the later stages."""
-    import json
-    import os
-    out_dir.mkdir(parents=True, exist_ok=True)
-    tmp = out_dir / f".{BACKGROUND_NAME}.tmp.png"
-    cv2.imwrite(str(tmp), background)
-    os.replace(tmp, out_dir / BACKGROUND_NAME)
-    tmp = out_dir / f".{INPUTS_NAME}.tmp"
-    tmp.write_text(json.dumps({"video": str(Path(video).resolve()),
-                               "camera": str(Path(camera_path).resolve()),
-                               "background": BACKGROUND_NAME, "background_source": source},
-                              indent=1))
-    os.replace(tmp, out_dir / INPUTS_NAME)
+    with artifacts.atomic_path(out_dir / BACKGROUND_NAME) as tmp:
+        cv2.imwrite(str(tmp), background)
+    with artifacts.atomic_path(out_dir / INPUTS_NAME) as tmp:
+        tmp.write_text(json.dumps({"video": str(Path(video).resolve()),
+                                   "camera": str(Path(camera_path).resolve()),
+                                   "background": BACKGROUND_NAME,
+                                   "background_source": source}, indent=1))
+
+
+def check_frame_count(path: Path, n_frames: int, info: VideoInfo) -> None:
+    """An artifact at ``path`` with ``n_frames`` frames belongs to the run's video."""
+    if n_frames != info.n_frames:
+        raise InputError(f"{path}: {n_frames} frames but the video has {info.n_frames}")
 
 
 def read_run_inputs(run_dir: Path) -> tuple[Path, Camera, np.ndarray, VideoInfo]:
     """The video path, camera, background and video info of a run folder."""
-    import json
     p = Path(run_dir) / INPUTS_NAME
     if not p.is_file():
         raise InputError(f"{run_dir}: no {INPUTS_NAME}: run `monopose proposals` first")

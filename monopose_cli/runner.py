@@ -237,46 +237,73 @@ def run_per_frame(out: Path, stage: str, config: dict, inputs_hash: str, n_frame
         todo = np.flatnonzero(~f["done"][()])
         if len(todo) < n_frames and len(todo):
             _say(f"{out}: resuming, {n_frames - len(todo)} of {n_frames} frames already done")
-        chunks = [todo[i:i + chunk].tolist() for i in range(0, len(todo), chunk)]
+        chunks = chunks_of(todo, chunk)
         _run_chunks(f, chunks, compute, datasets, jobs, progress, stage)
     os.replace(part, out)
     return out
 
 
+def check_jobs(jobs: int) -> None:
+    """``--jobs`` is -1 (all cores) or a positive number of workers."""
+    if jobs == 0 or jobs < -1:
+        raise InputError(f"--jobs: must be -1 or a positive number, got {jobs}")
+
+
+def chunks_of(frames, size: int) -> list[list[int]]:
+    """``frames`` (a sequence of frame indices) cut into lists of at most ``size``."""
+    frames = [int(t) for t in frames]
+    return [frames[i:i + size] for i in range(0, len(frames), size)]
+
+
+def map_tasks(fn, tasks: list[tuple], jobs: int, progress: bool, desc: str,
+              sizes: list[int] | None = None):
+    """``fn(*args)`` for every ``args`` of ``tasks``, yielded in order as they finish.
+
+    In this process when ``jobs`` is 1 or there is one task, else in joblib's worker
+    processes, or on the dask cluster of :func:`use_backend` (``fn``, which holds the
+    stage's inputs, is then scattered to the workers once). A tqdm bar on stderr
+    advances by each task's size (frames).
+    """
+    from joblib import Parallel, delayed
+    from tqdm import tqdm
+    sizes = [1] * len(tasks) if sizes is None else sizes
+    with tqdm(total=sum(sizes), desc=desc, unit="frame", file=sys.stderr,
+              disable=not progress, leave=False) as bar:
+        if not tasks:
+            return
+        if _ACTIVE["name"] == "dask":
+            results = _dask_results(fn, tasks)
+        elif jobs == 1 or len(tasks) == 1:
+            results = (fn(*args) for args in tasks)
+        else:
+            results = Parallel(n_jobs=jobs, return_as="generator")(
+                delayed(fn)(*args) for args in tasks)
+        for size, res in zip(sizes, results):
+            yield res
+            bar.update(size)
+
+
 def _run_chunks(f: h5py.File, chunks: list[list[int]], compute, datasets: dict, jobs: int,
                 progress: bool, stage: str) -> None:
     """Run ``compute`` over chunks in joblib workers; write each result as it arrives."""
-    if not chunks:
-        return
-    from joblib import Parallel, delayed
-    from tqdm import tqdm
-    total = sum(len(c) for c in chunks)
-    with tqdm(total=total, desc=stage, unit="frame", file=sys.stderr,
-              disable=not progress, leave=False) as bar:
-        if _ACTIVE["name"] == "dask":
-            results = _dask_results(compute, chunks)
-        elif jobs == 1 or len(chunks) == 1:
-            results = (compute(c) for c in chunks)
-        else:
-            results = Parallel(n_jobs=jobs, return_as="generator")(
-                delayed(compute)(c) for c in chunks)
-        for frames, res in zip(chunks, results):
-            _write_chunk(f, frames, res, datasets)
-            bar.update(len(frames))
+    results = map_tasks(compute, [(c,) for c in chunks], jobs, progress, stage,
+                        [len(c) for c in chunks])
+    for frames, res in zip(chunks, results):
+        _write_chunk(f, frames, res, datasets)
 
 
-def _run_chunk(compute, frames: list[int]) -> dict:
-    return compute(frames)
+def _run_chunk(fn, *args):
+    return fn(*args)
 
 
-def _dask_results(compute, chunks: list[list[int]]):
-    """The chunks' results, in order, computed on the dask cluster. ``compute`` (which
-    holds the stage's inputs) is scattered to the workers once rather than shipped
-    with every chunk."""
+def _dask_results(fn, tasks: list[tuple]):
+    """The tasks' results, in order, computed on the dask cluster. ``fn`` (which holds
+    the stage's inputs) is scattered to the workers once rather than shipped with
+    every task."""
     from joblib import Parallel, delayed, parallel_config
-    with parallel_config(backend="dask", client=_ACTIVE["client"], scatter=[compute]):
+    with parallel_config(backend="dask", client=_ACTIVE["client"], scatter=[fn]):
         parallel = Parallel(return_as="generator")
-    return parallel(delayed(_run_chunk)(compute, c) for c in chunks)
+    return parallel(delayed(_run_chunk)(fn, *args) for args in tasks)
 
 
 def _write_chunk(f: h5py.File, frames: list[int], res: dict, datasets: dict) -> None:

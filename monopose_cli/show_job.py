@@ -8,7 +8,6 @@ ground y = 0 and the direction to the camera).
 """
 from __future__ import annotations
 
-import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -258,16 +257,11 @@ def write_png(path: Path, img: np.ndarray) -> Path:
     ok, data = cv2.imencode(".png", img)
     if not ok:
         raise InputError(f"{path}: cannot encode the image")
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_bytes(data.tobytes())
-        os.replace(tmp, path)
+        with artifacts.atomic_path(path) as tmp:
+            tmp.write_bytes(data.tobytes())
     except OSError as exc:
         raise InputError(f"--out: cannot write {path} ({exc.strerror or exc})") from None
-    finally:
-        if tmp.exists():
-            tmp.unlink()
     return path
 
 

@@ -23,8 +23,8 @@ from stages.errors import InputError
 from stages.features import compute_features
 
 from . import artifacts
-from .proposals_job import read_frames, read_run_inputs
-from .runner import frame_rng, up_to_date
+from .proposals_job import check_frame_count, read_frames, read_run_inputs
+from .runner import chunks_of, frame_rng, map_tasks, up_to_date
 
 OUT_NAME = "track.h5"
 STAGE = "track"
@@ -53,19 +53,11 @@ def frame_features(video: Path, background: np.ndarray, n_frames: int,
                    config: chamfer.ChamferConfig, seed: int, jobs: int,
                    progress: bool) -> list[chamfer.ChamferFeatures]:
     """:class:`stages.chamfer.ChamferFeatures` of every frame, in parallel chunks."""
-    from joblib import Parallel, delayed
-    from tqdm import tqdm
-    task = FeatureTask(video, background, config, seed)
-    chunks = [list(range(i, min(i + 16, n_frames))) for i in range(0, n_frames, 16)]
-    feats = []
-    with tqdm(total=n_frames, desc="track: features", unit="frame", file=sys.stderr,
-              disable=not progress, leave=False) as bar:
-        results = (task(c) for c in chunks) if jobs == 1 or len(chunks) == 1 else \
-            Parallel(n_jobs=jobs, return_as="generator")(delayed(task)(c) for c in chunks)
-        for res in results:
-            feats.extend(res)
-            bar.update(len(res))
-    return feats
+    chunks = chunks_of(range(n_frames), 16)
+    results = map_tasks(FeatureTask(video, background, config, seed),
+                        [(c,) for c in chunks], jobs, progress, "track: features",
+                        [len(c) for c in chunks])
+    return [f for res in results for f in res]
 
 
 @dataclass
@@ -87,22 +79,11 @@ def refine_poses(poses: np.ndarray, camera, feats: list, chamfer_config, config,
                  progress: bool) -> np.ndarray:
     """Each tracked pose (T, 47) fitted to its frame's silhouette and edges, with the
     smoothed pose as the prior mean (:func:`stages.fit2d.refine_to_image`)."""
-    from joblib import Parallel, delayed
-    from tqdm import tqdm
-    task = RefineTask(camera, chamfer_config, config)
-    T = len(poses)
-    chunks = [list(range(i, min(i + 8, T))) for i in range(0, T, 8)]
-    out = np.empty_like(poses)
-    with tqdm(total=T, desc="track: refine", unit="frame", file=sys.stderr,
-              disable=not progress, leave=False) as bar:
-        calls = [delayed(task)(poses[c], [feats[t] for t in c]) for c in chunks]
-        results = (task(poses[c], [feats[t] for t in c]) for c in chunks) \
-            if jobs == 1 or len(chunks) == 1 else \
-            Parallel(n_jobs=jobs, return_as="generator")(calls)
-        for c, r in zip(chunks, results):
-            out[c] = r
-            bar.update(len(c))
-    return track3d.normalise_pose(out)
+    chunks = chunks_of(range(len(poses)), 8)
+    results = map_tasks(RefineTask(camera, chamfer_config, config),
+                        [(poses[c], [feats[t] for t in c]) for c in chunks], jobs, progress,
+                        "track: refine", [len(c) for c in chunks])
+    return track3d.normalise_pose(np.concatenate(list(results)))
 
 
 def read_person(run_dir: Path, n_frames: int) -> np.ndarray:
@@ -129,9 +110,7 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     run_dir = Path(run_dir)
     video, camera, background, info = read_run_inputs(run_dir)
     expected, samples, moe_hash = read_moe(run_dir)
-    if len(expected) != info.n_frames:
-        raise InputError(f"{run_dir / 'moe.h5'}: {len(expected)} frames but the video has "
-                         f"{info.n_frames}")
+    check_frame_count(run_dir / "moe.h5", len(expected), info)
     rates = artifacts.load_temporal_rates(model_path)
     fps = info.fps or DEFAULT_FPS
     cfg = {"track": dataclasses.asdict(config), "chamfer": dataclasses.asdict(chamfer_config),

@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 
 from .body.camera import Camera
-from .body.skeleton import N_PARTS, PART_RADII, forward_kinematics, part_endpoints
+from .body.skeleton import PART_RADII, forward_kinematics, part_endpoints
 
 
 @dataclass(frozen=True)
@@ -214,6 +214,49 @@ def _bilinear(image: np.ndarray, pts: np.ndarray, outside: float) -> np.ndarray:
     return np.where(ok, v, outside)
 
 
+@dataclass
+class PointDistances:
+    """The truncated distances (px) of one batch of poses' sample points.
+
+    Attributes
+    ----------
+    silhouette : ndarray of shape (N, Ki)   interior points to the foreground
+    edge : ndarray of shape (N, Ko)         outline points to image edges
+    visible : ndarray of shape (N, Ko)      outline points not hidden by a nearer part
+    coverage : ndarray of shape (N, K)      foreground samples to the body (K may be 0)
+    bad : ndarray of shape (N,)             poses with a part behind the camera
+    """
+
+    silhouette: np.ndarray
+    edge: np.ndarray
+    visible: np.ndarray
+    coverage: np.ndarray
+    bad: np.ndarray
+
+
+def point_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
+                    config: ChamferConfig, lookup=_lookup) -> PointDistances:
+    """Every sample point's truncated distance for poses Y (N, 47); ``lookup`` reads
+    the distance maps (nearest pixel, or :func:`_bilinear` for smooth residuals)."""
+    Y = np.atleast_2d(Y)
+    tau = config.truncate_px
+    ends, radii, depth = projected_parts(Y, camera)
+    N = len(Y)
+    inner = part_points(ends, radii, config.along,
+                        np.linspace(-0.6, 0.6, config.across)).reshape(N, -1, 2)
+    outline = part_points(ends, radii, config.along, np.array([-1.0, 1.0])).reshape(N, -1, 2)
+    if len(feats.fg_points):
+        pts = np.broadcast_to(feats.fg_points, (N, *feats.fg_points.shape))
+        cov = np.minimum(np.maximum(segment_distance(pts, ends, radii).min(axis=-1), 0), tau)
+    else:
+        cov = np.zeros((N, 0))
+    return PointDistances(
+        silhouette=np.minimum(lookup(feats.fg_dist, inner, tau), tau),
+        edge=np.minimum(lookup(feats.edge_dist, outline, tau), tau),
+        visible=outline_visibility(outline, ends, radii, depth),
+        coverage=cov, bad=~np.all(np.isfinite(ends), axis=(1, 2, 3)))
+
+
 def chamfer_residuals(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
                       config: ChamferConfig = ChamferConfig()) -> np.ndarray:
     """The Chamfer terms as one residual vector per pose, for least-squares refinement.
@@ -226,30 +269,20 @@ def chamfer_residuals(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
     -------
     ndarray of shape (N, R), pixels
     """
-    Y = np.atleast_2d(Y)
-    tau = config.truncate_px
-    ends, radii, depth = projected_parts(Y, camera)
-    N = len(Y)
-    inner = part_points(ends, radii, config.along,
-                        np.linspace(-0.6, 0.6, config.across)).reshape(N, -1, 2)
-    r_sil = np.minimum(_bilinear(feats.fg_dist, inner, tau), tau)
-    outline = part_points(ends, radii, config.along, np.array([-1.0, 1.0])).reshape(N, -1, 2)
-    visible = outline_visibility(outline, ends, radii, depth)
-    r_edge = np.minimum(_bilinear(feats.edge_dist, outline, tau), tau) * visible
-    parts = [r_sil * np.sqrt(config.silhouette_weight / r_sil.shape[1]),
-             r_edge * np.sqrt(config.edge_weight / r_edge.shape[1])]
-    if len(feats.fg_points):
-        pts = np.broadcast_to(feats.fg_points, (N, *feats.fg_points.shape))
-        r_cov = np.minimum(np.maximum(segment_distance(pts, ends, radii).min(-1), 0), tau)
-        parts.append(r_cov * np.sqrt(config.coverage_weight / r_cov.shape[1]))
-    r = np.concatenate(parts, axis=1)
-    return np.where(np.all(np.isfinite(ends), axis=(1, 2, 3))[:, None], r, tau)
+    d = point_distances(Y, camera, feats, config, _bilinear)
+    parts = [d.silhouette * np.sqrt(config.silhouette_weight / d.silhouette.shape[1]),
+             d.edge * d.visible * np.sqrt(config.edge_weight / d.edge.shape[1])]
+    if d.coverage.shape[1]:
+        parts.append(d.coverage * np.sqrt(config.coverage_weight / d.coverage.shape[1]))
+    return np.where(d.bad[:, None], config.truncate_px, np.concatenate(parts, axis=1))
 
 
 # ------------------------------------------------------------------ likelihood
 def chamfer_costs(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
                   config: ChamferConfig = ChamferConfig()) -> dict[str, np.ndarray]:
-    """The three truncated Chamfer terms (px) of poses Y against one frame.
+    """The three truncated Chamfer terms (px) of poses Y against one frame: the mean
+    distance of the interior points to the foreground, of the foreground samples to
+    the body, and of the visible outline points to image edges.
 
     Parameters
     ----------
@@ -259,31 +292,13 @@ def chamfer_costs(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
     -------
     dict with ``silhouette``, ``coverage``, ``edge``, each of shape (N,)
     """
-    Y = np.atleast_2d(Y)
-    tau = config.truncate_px
-    ends, radii, depth = projected_parts(Y, camera)
-    N = len(Y)
-    # silhouette: interior points on the foreground
-    inner = part_points(ends, radii, config.along, np.linspace(-0.6, 0.6, config.across))
-    sil = np.minimum(_lookup(feats.fg_dist, inner, tau), tau).reshape(N, -1).mean(1)
-    # coverage: foreground pixels near some part
-    if len(feats.fg_points):
-        pts = np.broadcast_to(feats.fg_points, (N, *feats.fg_points.shape))
-        dist = np.maximum(segment_distance(pts, ends, radii).min(axis=-1), 0)
-        cov = np.minimum(dist, tau).mean(axis=1)
-    else:
-        cov = np.zeros(N)
-    # edges: visible outline points on image edges
-    outline = part_points(ends, radii, config.along, np.array([-1.0, 1.0]))  # (N,P,K,2)
-    K = outline.shape[2]
-    flat = outline.reshape(N, N_PARTS * K, 2)
-    visible = outline_visibility(flat, ends, radii, depth)                # (N, PK)
-    e = np.minimum(_lookup(feats.edge_dist, flat, tau), tau)
-    edge = np.sum(e * visible, axis=1) / np.maximum(visible.sum(axis=1), 1)
-    bad = ~np.all(np.isfinite(ends), axis=(1, 2, 3))                       # behind camera
-    for arr in (sil, cov, edge):
-        arr[bad] = tau
-    return {"silhouette": sil, "coverage": cov, "edge": edge}
+    d = point_distances(Y, camera, feats, config)
+    N = len(d.bad)
+    costs = {"silhouette": d.silhouette.mean(axis=1),
+             "coverage": d.coverage.mean(axis=1) if d.coverage.shape[1] else np.zeros(N),
+             "edge": np.sum(d.edge * d.visible, axis=1)
+             / np.maximum(d.visible.sum(axis=1), 1)}
+    return {k: np.where(d.bad, config.truncate_px, v) for k, v in costs.items()}
 
 
 def log_likelihood(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,

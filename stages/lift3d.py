@@ -26,8 +26,8 @@ import numpy as np
 
 from .body import quaternion as quat
 from .body.camera import Camera, look_at_rotation
-from .body.skeleton import (GAMMA, MARKER_INDEX, N_PARTS, PART_LENGTHS, THETA, XI, Y_DIM,
-                            forward_kinematics, mirror_pose, part_endpoints)
+from .body.skeleton import (GAMMA, MARKER_INDEX, N_PARTS, PART_LENGTHS, PART_MIRROR, THETA,
+                            XI, Y_DIM, forward_kinematics, mirror_pose, part_endpoints)
 from .body.state2d import SCALE, endpoints_from_states
 from .moe import MixtureOfExperts
 
@@ -435,7 +435,6 @@ def proposals_from_beliefs(predictor: PosePredictor, X_map: np.ndarray, states: 
     -------
     ndarray of shape (n_poses * (1 + mirror) * n_per_pose, 47), world poses
     """
-    from .body.skeleton import PART_MIRROR
     X = np.concatenate([X_map[None], draw_2d_poses(states, weights, n_poses - 1, rng)])
     if mirror:
         X = np.concatenate([X, X[:, list(PART_MIRROR)]])

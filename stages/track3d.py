@@ -26,7 +26,7 @@ import numpy as np
 
 from . import nbp
 from .body import quaternion as quat
-from .body.skeleton import XI, Y_DIM
+from .body.skeleton import MARKER_INDEX, Y_DIM, forward_kinematics
 
 N_QUATS = (Y_DIM - 3) // 4          # Gamma and the 10 joints
 
@@ -155,7 +155,6 @@ def ground_log_prior(Y: np.ndarray, height: float, sigma: float) -> np.ndarray:
     """log N(lowest ankle height; height, sigma^2) (up to a constant) of poses (N, 47)
     on the world ground plane y = 0 (FORMATS.md): a person stands on the floor most of
     the time."""
-    from .body.skeleton import MARKER_INDEX, forward_kinematics
     pts = forward_kinematics(Y).points
     low = pts[:, [MARKER_INDEX["left_ankle"], MARKER_INDEX["right_ankle"]], 1].min(axis=1)
     return -0.5 * ((low - height) / sigma) ** 2

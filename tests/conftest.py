@@ -1,4 +1,6 @@
 import json
+import subprocess
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -38,3 +40,11 @@ def clip_file(tmp_path: Path) -> Path:
 @pytest.fixture
 def rest():
     return rest_pose()
+
+
+def render_clip(out: Path, clip: str = "walker/turn_left1", fps: float = 4) -> Path:
+    """``monopose render --clip CLIP --fps FPS --out OUT`` as a subprocess; the folder."""
+    r = subprocess.run([sys.executable, "-m", "monopose_cli", "render", "--clip", clip,
+                        "--fps", str(fps), "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    return out

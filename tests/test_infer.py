@@ -1,12 +1,12 @@
 """A small `infer` run through the CLI on a short rendered clip: every artifact, the
 stage caching, and `eval --json`."""
 import json
-import subprocess
-import sys
 
 import h5py
 import numpy as np
 from typer.testing import CliRunner
+
+from conftest import render_clip
 
 from monopose_cli.app import app
 from stages.body.skeleton import MARKER_NAMES
@@ -17,10 +17,7 @@ runner = CliRunner()
 
 def test_infer_then_eval_through_the_cli(tmp_path):
     seq, run = tmp_path / "seq", tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "monopose_cli", "render", "--clip",
-                        "walker/turn_right1", "--fps", "4", "--out", str(seq)],
-                       capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    render_clip(seq, "walker/turn_right1", 4)
     args = ["infer", str(seq / "video.avi"), "--camera", str(seq / "camera.json"),
             "--out", str(run), "--config", str(ROOT / "configs" / "tiny.toml"),
             "--models", str(tmp_path / "models"), "--mocap", str(tmp_path / "mocap.h5"),

@@ -1,12 +1,12 @@
 """nbp2d: the view sequence against brute force, and a small run through the CLI."""
 import itertools
-import subprocess
-import sys
 
 import h5py
 import numpy as np
 import pytest
 from typer.testing import CliRunner
+
+from conftest import render_clip
 
 from monopose_cli.app import app
 from stages.nbp2d import choose_views
@@ -35,10 +35,7 @@ def test_choose_views_is_the_brute_force_optimum():
 
 def test_nbp2d_run_through_the_cli(tmp_path):
     seq, run = tmp_path / "seq", tmp_path / "run"
-    r = subprocess.run([sys.executable, "-m", "monopose_cli", "render", "--clip",
-                        "walker/turn_left1", "--fps", "4", "--out", str(seq)],
-                       capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    render_clip(seq, "walker/turn_left1", 4)
     r = runner.invoke(app, ["proposals", str(seq / "video.avi"), "--camera",
                             str(seq / "camera.json"), "--background",
                             str(seq / "background.png"), "--out", str(run), "--quiet",

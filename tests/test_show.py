@@ -9,6 +9,8 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
+from conftest import render_clip
+
 from monopose_cli import artifacts
 from monopose_cli.app import app
 from monopose_cli.proposals_job import read_frames, write_run_inputs
@@ -21,10 +23,7 @@ runner = CliRunner()
 @pytest.fixture(scope="module")
 def seq(tmp_path_factory):
     d = tmp_path_factory.mktemp("show") / "seq"
-    r = subprocess.run([sys.executable, "-m", "monopose_cli", "render", "--clip",
-                        "walker/turn_left1", "--fps", "4", "--out", str(d)],
-                       capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
+    render_clip(d, "walker/turn_left1", 4)
     return d
 
 
