@@ -31,7 +31,7 @@ from stages.errors import InputError
 from stages.evaluate import error_summary
 
 from . import artifacts
-from .proposals_job import INPUTS_NAME, read_run_inputs
+from .proposals_job import INPUTS_NAME, read_run_camera, read_run_inputs
 
 #: The marker sets ``--markers`` accepts (only FORMATS.md's 15 markers).
 SUPPORTED_MARKERS = (15,)
@@ -232,6 +232,24 @@ def stage_metrics(stages: dict[str, np.ndarray], truth: Truth) -> tuple[dict, li
         else:
             results[stage] = error_summary(est, truth.markers)
     return results, notes
+
+
+def add_image_errors(run_dir: Path, stages: dict[str, np.ndarray], truth: Truth,
+                     results: dict) -> list[str]:
+    """``image_px`` of the 3D stages: the mean 2D error (px) of their markers projected
+    into the run's camera against the truth's markers2d, comparable with nbp2d's
+    ``mean_px`` (how well the 3D result explains the video). Returns notes."""
+    three = [s for s in ("moe", "track") if s in results]
+    if not three or truth.markers2d is None:
+        return []
+    try:
+        camera = read_run_camera(run_dir)
+    except InputError as e:
+        return [f"no image_px: {e}"]
+    for s in three:
+        results[s]["image_px"] = errors_2d(project_mm(camera, stages[s]),
+                                           truth.markers2d)["mean_px"]
+    return []
 
 
 # ---------------------------------------------------------------------- figures
@@ -525,6 +543,7 @@ def evaluate_run(run_dir: Path | str, truth_path: Path | str, n_markers: int = 1
     truth = read_truth(truth_path)
     stages = read_run(run_dir, truth)
     results, notes = stage_metrics(stages, truth)
+    notes += add_image_errors(run_dir, stages, truth, results)
     if not results:
         raise InputError(f"{truth.path}: has no markers2d, and nbp2d.h5 is the only stage "
                          f"in {run_dir}")
@@ -554,8 +573,8 @@ def evaluate_run(run_dir: Path | str, truth_path: Path | str, n_markers: int = 1
 
 def json_report(results: dict) -> dict:
     """The ``--json`` object: per evaluated stage its JSON_KEYS, and ``info``."""
-    out = {s: {k: results[s][k] for k in keys} for s, keys in JSON_KEYS.items()
-           if s in results}
+    out = {s: {k: results[s][k] for k in keys + ("image_px",) if k in results[s]}
+           for s, keys in JSON_KEYS.items() if s in results}
     out["info"] = results["info"]
     return out
 
@@ -568,10 +587,11 @@ def format_table(results: dict) -> str:
              "15 markers)"]
     three = [s for s in ("moe", "track") if s in results]
     if three:
-        lines.append(f"{'stage':<8}{'abs mm':>9}{'rel mm':>9}{'PA mm':>9}")
+        lines.append(f"{'stage':<8}{'abs mm':>9}{'rel mm':>9}{'PA mm':>9}{'2D px':>9}")
         for s in three:
             r = results[s]
-            lines.append(f"{s:<8}{r['mean_mm']:9.1f}{r['rel_mm']:9.1f}{r['pa_mm']:9.1f}")
+            px = f"{r['image_px']:9.1f}" if "image_px" in r else f"{'-':>9}"
+            lines.append(f"{s:<8}{r['mean_mm']:9.1f}{r['rel_mm']:9.1f}{r['pa_mm']:9.1f}{px}")
     if "nbp2d" in results:
         lines.append(f"{'nbp2d':<8}{results['nbp2d']['mean_px']:9.1f} px (2D, map/markers2d)")
     lines += [f"note: {n}" for n in info["notes"]]

@@ -274,12 +274,26 @@ def check_frame_count(path: Path, n_frames: int, info: VideoInfo) -> None:
         raise InputError(f"{path}: {n_frames} frames but the video has {info.n_frames}")
 
 
-def read_run_inputs(run_dir: Path) -> tuple[Path, Camera, np.ndarray, VideoInfo]:
-    """The video path, camera, background and video info of a run folder."""
+def _run_inputs(run_dir: Path) -> dict:
     p = Path(run_dir) / INPUTS_NAME
     if not p.is_file():
         raise InputError(f"{run_dir}: no {INPUTS_NAME}: run `monopose proposals` first")
-    d = json.loads(p.read_text())
+    try:
+        d = json.loads(p.read_text())
+        d["camera"], d["video"]
+    except (ValueError, KeyError, TypeError):
+        raise InputError(f"{p}: not a run's inputs file (needs video and camera)") from None
+    return d
+
+
+def read_run_camera(run_dir: Path) -> Camera:
+    """The camera of a run folder (the camera.json its inputs.json names)."""
+    return load_camera(_run_inputs(run_dir)["camera"])
+
+
+def read_run_inputs(run_dir: Path) -> tuple[Path, Camera, np.ndarray, VideoInfo]:
+    """The video path, camera, background and video info of a run folder."""
+    d = _run_inputs(run_dir)
     camera = load_camera(d["camera"])
     info, _ = probe_video(Path(d["video"]), camera)
     return Path(d["video"]), camera, load_background(Path(run_dir) / d["background"], info), info

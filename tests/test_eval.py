@@ -156,6 +156,32 @@ def test_2d_error_and_skip_without_truth_2d(tmp_path):
     assert any("no markers2d" in n for n in r["info"]["notes"])
 
 
+def naive_project(camera, X: np.ndarray) -> np.ndarray:
+    """Pinhole projection, one point at a time: u = K (R X + t), divided by depth."""
+    out = np.zeros(X.shape[:-1] + (2,))
+    for idx in np.ndindex(X.shape[:-1]):
+        p = camera.K @ (camera.R @ X[idx] + camera.t)
+        out[idx] = p[:2] / p[2]
+    return out
+
+
+def test_image_error_of_3d_stages_against_a_naive_projection(full_run):
+    run, truth = full_run
+    r = evaluate_run(run, truth, figures=False)
+    gt = truth_markers()
+    gt2d = naive_project(CAMERA, gt / 1000.0)
+    for stage, shift in (("moe", [10.0, 0.0, 0.0]), ("track", [0.0, 0.0, 5.0])):
+        est = naive_project(CAMERA, (gt + shift) / 1000.0)
+        expected = np.linalg.norm(est - gt2d, axis=-1).mean()
+        assert expected > 0.01           # 10 mm sideways, 5 mm in depth at 4 m, f 100 px
+        assert r[stage]["image_px"] == pytest.approx(expected, rel=1e-4, abs=1e-4)
+    # without the run's camera the 3D errors stand and image_px is absent, with a note
+    (run / "inputs.json").unlink()
+    r = evaluate_run(run, truth, figures=False)
+    assert "image_px" not in r["moe"] and r["moe"]["mean_mm"] == pytest.approx(10, abs=1e-3)
+    assert any("image_px" in n for n in r["info"]["notes"])
+
+
 def test_crop_boxes_hold_the_person_inside_the_image():
     pts = np.array([[[50.0, 40], [60, 90]], [[0, 0], [5, 30]], [[np.nan, 1], [np.nan, 2]]])
     boxes = crop_boxes(pts, 160, 120)
@@ -180,7 +206,8 @@ def test_cli_json_and_figures(full_run):
     out = json.loads(r.stdout.strip().splitlines()[-1])
     assert set(out) == {"nbp2d", "moe", "track", "info"}
     for s in ("moe", "track"):
-        assert set(out[s]) == {"mean_mm", "rel_mm", "pa_mm", "per_marker_mm", "per_frame_mm"}
+        assert set(out[s]) == {"mean_mm", "rel_mm", "pa_mm", "per_marker_mm", "per_frame_mm",
+                               "image_px"}
     assert set(out["nbp2d"]) == {"mean_px", "per_marker_px", "per_frame_px"}
     assert out["moe"]["mean_mm"] == pytest.approx(10, abs=1e-3)
     assert out["track"]["mean_mm"] == pytest.approx(5, abs=1e-3)
@@ -204,7 +231,7 @@ def test_cli_table_and_no_figures(tmp_path):
                             str(write_truth(tmp_path / "truth.h5", gt)), "--no-figures"])
     assert r.exit_code == 0, r.output
     row = next(line for line in r.stdout.splitlines() if line.startswith("track"))
-    assert row.split()[1:] == ["7.0", "0.0", "0.0"]
+    assert row.split()[1:] == ["7.0", "0.0", "0.0", "-"]   # no camera: no 2D column
     assert not (run / "figures").exists()
 
 
