@@ -47,9 +47,11 @@ class MoeTask:
 
 def read_nbp2d(run_dir: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
     """The most likely 2D poses, belief states and weights of ``RUN/nbp2d.h5``."""
-    with artifacts.open_artifact(Path(run_dir) / "nbp2d.h5", "nbp2d") as f:
-        return (f["map/X"][()].astype(float), f["beliefs/states"][()].astype(float),
-                f["beliefs/weights"][()].astype(float), str(f.attrs["config_hash"]))
+    path = Path(run_dir) / "nbp2d.h5"
+    with artifacts.open_artifact(path, "nbp2d") as f:
+        out = (f["map/X"][()].astype(float), f["beliefs/states"][()].astype(float),
+               f["beliefs/weights"][()].astype(float))
+    return out + (artifacts.file_hash(path),)       # its content: any change re-runs this
 
 
 def run_predict_moe(run_dir: Path, model_path: Path, config: MoeRunConfig, jobs: int = -1,

@@ -57,7 +57,8 @@ class Nbp2dTask:
 def read_proposals(run_dir: Path) -> tuple[np.ndarray, np.ndarray, str]:
     path = Path(run_dir) / "proposals.h5"
     with artifacts.open_artifact(path, "proposals") as f:
-        return f["states"][()], f["scores"][()], str(f.attrs["config_hash"])
+        states, scores = f["states"][()], f["scores"][()]
+    return states, scores, artifacts.file_hash(path)   # its content: any change re-runs nbp2d
 
 
 def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: int = -1,

@@ -96,10 +96,12 @@ def read_person(run_dir: Path, n_frames: int) -> np.ndarray:
 
 def read_moe(run_dir: Path) -> tuple[np.ndarray, np.ndarray, str]:
     """The expected poses (T, 47), proposal samples (T, S, 47) and hash of RUN/moe.h5."""
-    with artifacts.open_artifact(Path(run_dir) / "moe.h5", "predict-moe") as f:
+    path = Path(run_dir) / "moe.h5"
+    with artifacts.open_artifact(path, "predict-moe") as f:
         if not f["done"][()].all():
-            raise InputError(f"{run_dir / 'moe.h5'}: not every frame is done")
-        return f["expected"][()], f["samples"][()].astype(float), str(f.attrs["config_hash"])
+            raise InputError(f"{path}: not every frame is done")
+        expected, samples = f["expected"][()], f["samples"][()].astype(float)
+    return expected, samples, artifacts.file_hash(path)   # its content: a change re-tracks
 
 
 def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,

@@ -90,7 +90,9 @@ def _graph(model: LimbModel, view: int) -> nbp.Graph:
 
 def _likelihood(features, model: LimbModel, view: int, colour_model, rng,
                 effective_points: float | None = None):
-    """log phi(I | X_i) with occlusion by the current beliefs of the parts in front."""
+    """log phi(I | X_i) with occlusion by the parts in front: by draws from their
+    current beliefs (a list of nbp.Particles), or by their states in one configuration
+    (an array (10, 5)); no occlusion with None."""
     def loglik(part: int, X: np.ndarray, beliefs) -> np.ndarray:
         X = X.copy()
         X[:, 2] = wrap_angle(X[:, 2])
@@ -100,6 +102,9 @@ def _likelihood(features, model: LimbModel, view: int, colour_model, rng,
         if not occ:
             return part_log_likelihood(features, X, part, colour_model=colour_model,
                                        effective_points=effective_points)
+        if isinstance(beliefs, np.ndarray):      # one configuration (10, 5): its own parts
+            return part_log_likelihood(features, X, part, beliefs[occ], occ, colour_model,
+                                       effective_points)
         draws = np.stack([beliefs[o].x[rng.choice(len(beliefs[o].x), size=len(X),
                                                   p=beliefs[o].weights)] for o in occ], 1)
         return part_log_likelihood(features, X, part, draws, occ, colour_model,
@@ -109,8 +114,10 @@ def _likelihood(features, model: LimbModel, view: int, colour_model, rng,
 
 def joint_score(model: LimbModel, view: int, X: np.ndarray, loglik) -> float:
     """log of the unnormalised joint p(X | I, V) of one configuration X (10, 5):
-    sum of log phi and the log kinematic conditionals (parent to child)."""
-    s = sum(float(loglik(p, X[p:p + 1], None)[0]) for p in range(N_PARTS))
+    sum of the occlusion-sensitive log phi (§4.2: each part's pixels inside the parts
+    in front of it in V's depth order carry no evidence about it) and the log
+    kinematic conditionals (parent to child)."""
+    s = sum(float(loglik(p, X[p:p + 1], X)[0]) for p in range(N_PARTS))
     for a, b in KINEMATIC_EDGES:
         s += float(model.conditional(view, a, b).log_density(X[a:a + 1], X[b:b + 1])[0, 0])
     return s + float(np.log(model.view_prior[view]))

@@ -52,6 +52,16 @@ def test_infer_then_eval_through_the_cli(tmp_path):
     r = runner.invoke(app, args)
     assert r.exit_code == 0, r.output
     assert {n: (run / n).stat().st_mtime_ns for n in stages} == before
+    # a changed upstream artifact (here: other proposal scores) re-runs what depends on
+    # it, even though its config is the same
+    with h5py.File(run / "proposals.h5", "a") as f:
+        f["scores"][0] = f["scores"][0] - 1.0
+    edited = (run / "proposals.h5").stat().st_mtime_ns
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    after = {n: (run / n).stat().st_mtime_ns for n in stages}
+    assert after["proposals.h5"] == edited          # still valid for its config and video
+    assert all(after[n] != before[n] for n in ("nbp2d.h5", "moe.h5", "track.h5"))
     r = runner.invoke(app, ["eval", str(run), "--truth", str(seq / "truth.h5"), "--json",
                             "--no-figures"])
     assert r.exit_code == 0, r.output

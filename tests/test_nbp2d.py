@@ -9,7 +9,9 @@ from typer.testing import CliRunner
 from conftest import render_clip
 
 from monopose_cli.app import app
-from stages.nbp2d import choose_views
+from stages.features import features_from_fg
+from stages.nbp2d import _likelihood, choose_views
+from stages.proposals import part_log_likelihood
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
 runner = CliRunner()
@@ -31,6 +33,34 @@ def test_choose_views_is_the_brute_force_optimum():
     best = max(itertools.product(range(k), repeat=T), key=total)
     got = choose_views(views, scores, cost)
     assert total(tuple(got)) == pytest.approx(total(best))
+
+
+class DepthOrder:
+    """A known depth order: the left thigh (6) is in front of the right thigh (8)."""
+
+    def occluders(self, view, part):
+        return [6] if part == 8 else []
+
+
+def test_a_configuration_occludes_itself_in_its_depth_order():
+    # one leg-shaped blob; both thighs stacked on it (the double-counting failure)
+    fg = np.zeros((120, 160), np.float32)
+    fg[30:90, 70:90] = 1.0
+    feats = features_from_fg(fg)
+    X = np.zeros((10, 5))
+    X[:] = [80.0, 60.0, np.pi / 2, 130.0, 1.0]
+    loglik = _likelihood(feats, DepthOrder(), 0, None, np.random.default_rng(0), 15.0)
+    alone = part_log_likelihood(feats, X[8:9], 8, effective_points=15.0)[0]
+    behind = loglik(8, X[8:9], X)[0]
+    # the back thigh is scored on the pixels the front one leaves: here only its side
+    # bands, so it loses the evidence of the blob both claimed
+    assert behind == pytest.approx(part_log_likelihood(feats, X[8:9], 8, X[[6]], [6],
+                                                       effective_points=15.0)[0])
+    assert alone > 0 and behind < alone - 1.0
+    # the front part and a configuration-free call are not occluded
+    assert loglik(6, X[6:7], X)[0] == pytest.approx(
+        part_log_likelihood(feats, X[6:7], 6, effective_points=15.0)[0])
+    assert loglik(8, X[8:9], None)[0] == pytest.approx(alone)
 
 
 def test_nbp2d_run_through_the_cli(tmp_path):
