@@ -461,9 +461,11 @@ def make_grid(features: Features, config: ProposalConfig,
                         stride=config.stride)
 
 
-def _box(I: np.ndarray, xa, ya, xb, yb) -> np.ndarray:
-    """Sums over [xa, xb) x [ya, yb) of the image whose integral is I (in range)."""
-    return I[yb, xb] - I[ya, xb] - I[yb, xa] + I[ya, xa]
+def _row_spans(I: np.ndarray, xa: np.ndarray, xb: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """F(y) = I[y, xb] - I[y, xa]: the integral up to row y of the columns [xa, xb), so
+    that the box [xa, xb) x [ya, yb) sums to F(yb) - F(ya) (flat gathers)."""
+    flat, w = I.ravel(), I.shape[1]
+    return flat[y * w + xb] - flat[y * w + xa]
 
 
 def _box_scores(grid: ProposalGrid, part: int, scales: np.ndarray
@@ -492,9 +494,11 @@ def _box_scores(grid: ProposalGrid, part: int, scales: np.ndarray
             continue
         cx = centres[:, 0].astype(int)[:, None]
         cy = centres[:, 1].astype(int)[:, None]
-        s_in = _box(I, cx - hl, cy - ri, cx + hl, cy + ri)
-        s_up = _box(I, cx - hl, cy - ri - bw, cx + hl, cy - ri)
-        s_dn = _box(I, cx - hl, cy + ri, cx + hl, cy + ri + bw)
+        # the band above, the part and the band below share their row boundaries
+        xa, xb = cx - hl, cx + hl
+        F0, F1 = _row_spans(I, xa, xb, cy - ri - bw), _row_spans(I, xa, xb, cy - ri)
+        F2, F3 = _row_spans(I, xa, xb, cy + ri), _row_spans(I, xa, xb, cy + ri + bw)
+        s_in, s_up, s_dn = F2 - F1, F1 - F0, F3 - F2
         score = (s_in - s_up - s_dn) / KAPPA                               # (c, C)
         # image position of the centres
         Rm, off = A[:, :2], A[:, 2]
@@ -667,9 +671,12 @@ def proposals_from_features(features: Features, camera: Camera,
     grid = make_grid(features, config, rng)
     states = np.empty((N_PARTS, config.n_keep, 5))
     scores = np.empty((N_PARTS, config.n_keep))
+    done = {}    # parts of the same shape (left and right limbs) have the same proposals
     for p in range(N_PARTS):
-        states[p], scores[p] = propose(features, p, config.n_keep, grid, rng,
-                                       colour_model, config)
+        key = (PART_LENGTHS[p], tuple(PART_RADII[p])) if colour_model is None else p
+        if key not in done:
+            done[key] = propose(features, p, config.n_keep, grid, rng, colour_model, config)
+        states[p], scores[p] = done[key]
     return states, scores
 
 
