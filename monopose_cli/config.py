@@ -186,6 +186,8 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (1 <= cfg.nbp2d.views <= 8, "nbp2d.views", "must be 1..8"),
         (len(cfg.nbp2d.bandwidth) == 5 and min(cfg.nbp2d.bandwidth) > 0, "nbp2d.bandwidth",
          "must be 5 positive numbers (u, v, phi, s, f)"),
+        (cfg.nbp2d.union_weight >= 0, "nbp2d.union_weight", "must be >= 0"),
+        (cfg.nbp2d.refine_sweeps >= 0, "nbp2d.refine_sweeps", "must be >= 0"),
         (cfg.predict.poses_2d >= 1, "predict.poses_2d", "must be >= 1"),
         (cfg.predict.train_noise_px >= 0, "predict.train_noise_px", "must be >= 0"),
         (cfg.views.noise_px >= 0, "views.noise_px", "must be >= 0"),

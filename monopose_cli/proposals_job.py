@@ -23,12 +23,13 @@ import h5py
 import numpy as np
 
 from stages.body.camera import Camera, load_camera
-from stages.body.skeleton import N_PARTS, PART_LENGTHS, PART_NAMES, PART_RADII
+from stages.body.skeleton import N_PARTS, PART_NAMES
 from stages.body.state2d import endpoints_from_states
 from stages.errors import InputError
 from stages.features import compute_features, estimate_background
 from stages.proposals import (ColourModel, ProposalConfig, fit_colour_model,
                               proposals_from_features)
+from stages.union2d import part_corners_of
 
 from . import artifacts
 from .runner import run_per_frame
@@ -336,13 +337,7 @@ PART_COLOURS = ((255, 255, 255), (0, 255, 255), (255, 80, 0), (255, 180, 0), (0,
 
 def trapezoid(X: np.ndarray, part: int) -> np.ndarray:
     """Corners (4, 2) of the projected trapezoid of a part state X (5,)."""
-    a = np.array([np.cos(X[2]), np.sin(X[2])])
-    n = np.array([-a[1], a[0]])
-    h = 0.5 * X[3] * X[4] * PART_LENGTHS[part]
-    r0, r1 = X[3] * PART_RADII[part]
-    c = X[:2]
-    return np.array([c - h * a - r0 * n, c + h * a - r1 * n, c + h * a + r1 * n,
-                     c - h * a + r0 * n])
+    return part_corners_of(np.asarray(X, float), part)
 
 
 def draw_proposals(frame: np.ndarray, states: np.ndarray, top: int = 3,

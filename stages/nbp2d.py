@@ -9,6 +9,12 @@ with a state drawn from the current belief of each part that can occlude it
 (parts in front of it in V's depth order), whose pixels then carry no evidence
 about part i. The view posterior p(V | I) ∝ p(V) exp(score_V), with score_V the
 log joint probability of the view's most likely configuration.
+
+Each solved view and its mirror interpretation are then polished and rescored with
+the whole-body silhouette likelihood of :mod:`stages.union2d` (every pixel counted
+once, however many parts cover it): the per-part likelihoods let two parts claim the
+same limb, and the configurations PAMPAS returns are not the best ones under its own
+model. The view sequence is chosen by Viterbi over these scores (:func:`choose_views`).
 """
 from __future__ import annotations
 
@@ -17,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import logsumexp
 
-from . import nbp
+from . import nbp, union2d
 from .body.skeleton import N_PARTS, PART_MIRROR
 from .body.state2d import markers2d_from_states
 from .limbs2d import KINEMATIC_EDGES, N_VIEWS, LimbModel, wrap_angle
@@ -38,6 +44,9 @@ class Nbp2dConfig:
     effective_points: float = 15.0 # independent observations per part in phi(I | X_i)
     view_switch_cost: float = 20.0 # per 45° bin between consecutive frames (Viterbi)
     motion_px: float = 8.0         # typical motion of a part's centre between frames
+    union_weight: float = 2.0      # > 0: candidates scored by union2d's whole-body
+                                   # silhouette likelihood (this weight) + conditionals
+    refine_sweeps: int = 12        # and first climbed by union2d.refine_configuration
     seed: int = 0
 
 
@@ -173,6 +182,8 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
         loglik = _likelihood(features, model, vm, colour_model, rng, ep)
         cands.append((vm, joint_score(model, vm, Xm, loglik), st[list(PART_MIRROR)],
                       w[list(PART_MIRROR)], Xm))
+    if config.union_weight > 0:
+        cands = [rescore(c, features, model, config, rng) for c in cands]
     cands.sort(key=lambda c: -c[1])
     scores_v = np.full(N_VIEWS, -np.inf)
     for v, score, *_ in cands:
@@ -183,6 +194,21 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
                        states=np.stack([c[2] for c in cands]),
                        weights=np.stack([c[3] for c in cands]),
                        map_states=np.stack([c[4] for c in cands]), view_posterior=post)
+
+
+def rescore(cand: tuple, features, model: LimbModel, config: Nbp2dConfig,
+            rng: np.random.Generator) -> tuple:
+    """A candidate (view, score, states, weights, X) scored by the whole-body
+    configuration score of :mod:`stages.union2d`, after its local ascent when
+    ``config.refine_sweeps`` > 0."""
+    view, _, st, w, X = cand
+    if config.refine_sweeps:
+        X, score = union2d.refine_configuration(model, view, X, features,
+                                                config.union_weight, rng,
+                                                config.refine_sweeps)
+    else:
+        score = union2d.configuration_score(model, view, X, features, config.union_weight)
+    return view, score, st, w, X
 
 
 def choose_views(views: np.ndarray, scores: np.ndarray, switch_cost: float,

@@ -1,0 +1,218 @@
+"""The whole-body silhouette likelihood of a 2D configuration, and a local search under it.
+
+The local likelihoods phi(I | X_i) of §4.2 score each part on its own pixels, so two
+parts can claim the same limb (both legs on one leg) and leave the rest of the
+silhouette unexplained: such configurations can score above the true one (on a render
+of a train clip they did in 35-42% of frames). Under the same pixel independence, with
+every pixel that the body does not cover explained by the background, the image
+log-likelihood of a whole configuration X is, up to a constant,
+
+    log p(I | X) = 1/KAPPA  sum_{x in U(X)} l(x),     U(X) = the union of the parts,
+    l(x) = log p_fg(x) / (1 - p_fg(x))   (bounded: features.EPS),
+
+where a pixel counts once however many parts cover it, foreground left uncovered
+costs its log ratio, and background covered costs too. With the kinematic
+conditionals this gives the configuration score
+
+    J(X | V) = sum_(i,j) log psi^K_ij(X_j | X_i, V) + log p(V) + w log p(I | X),
+
+under which the true pose outscored every configuration the 2D stage found, in every
+frame of that render. :func:`refine_configuration` climbs J from a candidate.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+from .body.skeleton import N_PARTS, PART_LENGTHS, PART_RADII
+from .features import Features
+from .limbs2d import KINEMATIC_EDGES, LimbModel, log_jacobian, wrap_angle
+from .proposals import KAPPA, inside_trapezoids, region_areas
+
+#: Initial step sizes of the local search per state dimension (u, v px; phi rad;
+#: relative scale; foreshortening), halved every 4 sweeps.
+STEPS = np.array([4.0, 4.0, 0.15, 0.05, 0.1])
+#: Spacing (px) of the points that stand for a part's pixels in the local search.
+DENSE_PX = 3.0
+
+
+def part_corners_of(x: np.ndarray, part: int) -> np.ndarray:
+    """Corners (4, 2) of the trapezoid of one part state x (5,)."""
+    a = np.array([np.cos(x[2]), np.sin(x[2])])
+    n = np.array([-a[1], a[0]])
+    h = 0.5 * x[3] * x[4] * PART_LENGTHS[part]
+    r0, r1 = x[3] * PART_RADII[part]
+    c = x[:2]
+    return np.array([c - h * a - r0 * n, c + h * a - r1 * n, c + h * a + r1 * n,
+                     c - h * a + r0 * n])
+
+
+def part_corners(X: np.ndarray) -> np.ndarray:
+    """Corners (10, 4, 2) of the trapezoids of a configuration X (10, 5)."""
+    return np.stack([part_corners_of(X[p], p) for p in range(N_PARTS)])
+
+
+def union_log_likelihood(features: Features, X: np.ndarray) -> float:
+    """log p(I | X) = sum of l over the pixels (centres) inside any of the parts'
+    trapezoids, / KAPPA.
+
+    Parameters
+    ----------
+    features : Features (its ``log_ratio`` l, shape (H, W))
+    X : ndarray of shape (10, 5)
+
+    Returns
+    -------
+    float
+    """
+    H, W = features.shape
+    X = np.asarray(X, float)
+    P = part_corners(X).reshape(-1, 2)
+    lo = np.clip(np.floor(P.min(0)).astype(int), 0, [W, H])
+    hi = np.clip(np.ceil(P.max(0)).astype(int) + 1, 0, [W, H])
+    if np.any(hi <= lo):
+        return 0.0
+    ys, xs = np.mgrid[lo[1]:hi[1], lo[0]:hi[0]]
+    pts = np.stack([xs.ravel(), ys.ravel()], axis=-1).astype(float)[None]   # (1, P, 2)
+    inside = inside_trapezoids(pts, X[None], range(N_PARTS))[0]
+    return float(features.log_ratio[ys.ravel()[inside], xs.ravel()[inside]].sum()) / KAPPA
+
+
+def kinematic_score(model: LimbModel, view: int, X: np.ndarray) -> float:
+    """sum of log psi^K(X_j | X_i, V) over the kinematic edges, plus log p(V)."""
+    s = sum(float(model.conditional(view, a, b).log_density(X[a:a + 1], X[b:b + 1])[0, 0])
+            for a, b in KINEMATIC_EDGES)
+    return s + float(np.log(model.view_prior[view]))
+
+
+def configuration_score(model: LimbModel, view: int, X: np.ndarray, features: Features,
+                        weight: float) -> float:
+    """J(X | V): the kinematic score plus ``weight`` x the union likelihood."""
+    return kinematic_score(model, view, X) + weight * union_log_likelihood(features, X)
+
+
+def _inside_values(features: Features, C: np.ndarray, part: int,
+                   spacing_px: float = DENSE_PX) -> tuple:
+    """A regular grid of points over the trapezoids of part states C (m, 5), about
+    ``spacing_px`` apart (the same grid for every state, sized on the first): their
+    positions (m, Q, 2), their l (m, Q), and the area each point stands for (m,)."""
+    c0 = C[0]
+    length = c0[3] * c0[4] * PART_LENGTHS[part]
+    n_a = max(2, int(np.ceil(length / spacing_px)))
+    n_c = max(2, int(np.ceil(2 * c0[3] * PART_RADII[part].max() / spacing_px)))
+    t = ((np.arange(n_a) + 0.5) / n_a * 2 - 1)[:, None].repeat(n_c, 1).ravel()  # (Q,)
+    w = ((np.arange(n_c) + 0.5) / n_c * 2 - 1)[None, :].repeat(n_a, 0).ravel()
+    a = np.stack([np.cos(C[:, 2]), np.sin(C[:, 2])], axis=-1)[:, None]       # (m, 1, 2)
+    nrm = np.stack([-a[..., 1], a[..., 0]], axis=-1)
+    half = (0.5 * C[:, 3] * C[:, 4] * PART_LENGTHS[part])[:, None]
+    r0, r1 = C[:, 3:4] * PART_RADII[part, 0], C[:, 3:4] * PART_RADII[part, 1]
+    r = r0 + (r1 - r0) * (t + 1) / 2                                          # (m, Q)
+    pts = C[:, None, :2] + (t * half)[..., None] * a + (w * r)[..., None] * nrm
+    return pts, _lookup(features, pts), region_areas(C, part)[0] / len(t)
+
+
+def _paint(mask: np.ndarray, X: np.ndarray, parts) -> np.ndarray:
+    """Paint the trapezoids of part states X (k, 5) (parts ``parts``) into ``mask``."""
+    for x, p in zip(X, parts):
+        P = part_corners_of(x, p)
+        cv2.fillConvexPoly(mask, np.round(P * 16).astype(np.int32), 1, shift=4)
+    return mask
+
+
+def _covered(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """Whether points (..., 2) fall on painted pixels of ``mask`` (off-image: no)."""
+    ij = np.round(pts).astype(int)
+    H, W = mask.shape
+    ok = (ij[..., 0] >= 0) & (ij[..., 0] < W) & (ij[..., 1] >= 0) & (ij[..., 1] < H)
+    out = np.zeros(pts.shape[:-1], bool)
+    out[ok] = mask[ij[..., 1][ok], ij[..., 0][ok]] > 0
+    return out
+
+
+def _new_coverage(features: Features, C: np.ndarray, part: int, others: np.ndarray,
+                  other_parts: list) -> np.ndarray:
+    """sum of l over the pixels of part ``part`` at states C (m, 5) that no other part
+    (states ``others`` (k, 5)) covers, / KAPPA: the change of the union likelihood
+    when the part is placed at C, by a grid of points over it. Shape (m,)."""
+    pts, l, area = _inside_values(features, C, part)
+    mask = _paint(np.zeros(features.shape, np.uint8), others, other_parts)
+    return area * np.sum(l * ~_covered(mask, pts), axis=1) / KAPPA
+
+
+def _union_points(features: Features, X: np.ndarray) -> tuple:
+    """Grids of points over the parts of one configuration X (10, 5), each flagged
+    whether it is the first to cover its pixel (not on an earlier part): positions
+    (Q, 2), flags (Q,), and the area each stands for (Q,). Summing l x area over the
+    flagged points is the union likelihood x KAPPA."""
+    mask = np.zeros(features.shape, np.uint8)
+    pts, free, area = [], [], []
+    for p in range(N_PARTS):
+        q, _, a = _inside_values(features, X[p:p + 1], p)
+        pts.append(q[0]), free.append(~_covered(mask, q[0])), area.append(np.full(len(q[0]), a[0]))
+        _paint(mask, X[p:p + 1], [p])
+    return np.concatenate(pts), np.concatenate(free), np.concatenate(area)
+
+
+def _lookup(features: Features, pts: np.ndarray) -> np.ndarray:
+    """Bilinear l at points (n, Q, 2) -> (n, Q); off the image: the background value."""
+    lr = features.log_ratio
+    return cv2.remap(lr, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
+                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                     borderValue=float(lr.min())).astype(np.float64)
+
+
+def refine_configuration(model: LimbModel, view: int, X0: np.ndarray, features: Features,
+                         weight: float, rng: np.random.Generator, sweeps: int = 12,
+                         n_moves: int = 32) -> tuple[np.ndarray, float]:
+    """Local ascent of :func:`configuration_score` from X0 (10, 5).
+
+    Stochastic coordinate ascent: per sweep every part in turn tries ``n_moves``
+    Gaussian moves around its state (step sizes STEPS, halved every 4 sweeps), scored
+    by the conditionals of its kinematic edges with the neighbours held fixed and by
+    ``weight`` x the silhouette it newly covers (:func:`_new_coverage`), and keeps the
+    best if it is better; then the whole body tries common shifts and scalings about
+    the torso. The result is rescored exactly; X0 is kept if it scores higher.
+
+    Returns
+    -------
+    X : ndarray (10, 5);  score : float (:func:`configuration_score` of X)
+    """
+    X = np.array(X0, float)
+    cond = {(a, b): model.conditional(view, a, b) for a, b in KINEMATIC_EDGES}
+    nbrs = [[(a, b) for a, b in KINEMATIC_EDGES if p in (a, b)] for p in range(N_PARTS)]
+    rest = [[q for q in range(N_PARTS) if q != p] for p in range(N_PARTS)]
+
+    def local(p: int, C: np.ndarray) -> np.ndarray:
+        out = weight * _new_coverage(features, C, p, X[rest[p]], rest[p])
+        for a, b in nbrs[p]:
+            out += (cond[(a, b)].log_density(X[a:a + 1], C)[0] if b == p else
+                    cond[(a, b)].log_density(C, X[b:b + 1])[:, 0])
+        return out
+
+    for k in range(sweeps):
+        step = STEPS * 0.5 ** (k // 4)
+        for p in range(N_PARTS):
+            C = np.vstack([X[p], X[p] + rng.standard_normal((n_moves, 5)) *
+                           step * np.array([1, 1, 1, X[p, 3], 1])])
+            C[:, 3] = np.maximum(C[:, 3], 1e-3)
+            C[:, 4] = np.clip(C[:, 4], 0.05, 1.2)
+            X[p] = C[int(np.argmax(local(p, C)))]
+        # the whole body: a common shift (du, dv) and scaling about the torso's centre;
+        # the relative states are unchanged, only the conditionals' Jacobians move
+        # (a similarity moves the union with it: X's grid points, moved, are Y's)
+        g = rng.standard_normal((n_moves, 3)) * np.array([step[0], step[1], step[3]])
+        g[0] = 0.0
+        c = X[0, :2]
+        k = np.exp(g[:, 2])
+        Y = np.repeat(X[None], n_moves, 0)
+        Y[..., :2] = c + (Y[..., :2] - c) * k[:, None, None] + g[:, None, :2]
+        Y[..., 3] *= k[:, None]
+        pts, free, area = _union_points(features, X)
+        moved = c + (pts[None] - c) * k[:, None, None] + g[:, None, :2]     # (n, Q, 2)
+        union = (_lookup(features, moved) * (free * area)).sum(1) * k ** 2 / KAPPA
+        tot = weight * union + sum(log_jacobian(Y[:, a], Y[:, b]) for a, b in KINEMATIC_EDGES)
+        X = Y[int(np.argmax(tot))]
+    X[:, 2] = wrap_angle(X[:, 2])
+    score = configuration_score(model, view, X, features, weight)
+    score0 = configuration_score(model, view, X0, features, weight)
+    return (X, score) if score >= score0 else (np.array(X0, float), score0)

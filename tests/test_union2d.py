@@ -1,0 +1,90 @@
+"""The whole-body silhouette likelihood of a 2D configuration (against a brute-force
+pixel count; overlaps count once) and the local search under it."""
+import cv2
+import numpy as np
+import pytest
+
+from stages import limbs2d, union2d
+from stages.body.camera import orbit_camera
+from stages.body.skeleton import MARKER_INDEX
+from stages.body.state2d import markers2d_from_states, states_from_pose
+from stages.features import features_from_fg
+from stages.lift3d import ViewSampling
+from stages.mocap import clip_path, read_clip
+from stages.proposals import KAPPA
+
+H, W = 240, 320
+
+
+def silhouette(X: np.ndarray) -> np.ndarray:
+    """A binary foreground map (H, W) of the union of a configuration's trapezoids."""
+    fg = np.zeros((H, W), np.float32)
+    for poly in union2d.part_corners(X):
+        cv2.fillConvexPoly(fg, np.round(poly).astype(np.int32), 1.0)
+    return fg
+
+
+def brute_force_union(features, X: np.ndarray) -> float:
+    """sum of l over every pixel centre inside any trapezoid (point-in-polygon), / KAPPA."""
+    ys, xs = np.mgrid[0:H, 0:W]
+    pts = np.stack([xs.ravel(), ys.ravel()], -1).astype(np.float32)
+    inside = np.zeros(len(pts), bool)
+    for poly in union2d.part_corners(X):
+        c = poly.astype(np.float32).reshape(-1, 1, 2)
+        inside |= np.array([cv2.pointPolygonTest(c, tuple(map(float, p)), False) >= 0
+                            for p in pts])
+    return float(features.log_ratio.ravel()[inside].sum()) / KAPPA
+
+
+@pytest.fixture(scope="module")
+def scene():
+    """A walking pose seen side-on: its true 2D configuration and the limb model."""
+    walk = read_clip(clip_path("humanoid3d_walk"), name="w").Y
+    model = limbs2d.fit_limb_model(walk, limbs2d.LimbTraining(
+        views=ViewSampling(views_per_pose=24), components=2))
+    t = 0                                              # legs apart, seen side-on
+    cam = orbit_camera(walk[t, :3], azimuth_deg=90.0, elevation_deg=10.0, distance=4.0,
+                       width=W, height=H, focal=400.0)
+    X = states_from_pose(walk[t:t + 1], cam)[0]
+    view = int(limbs2d.view_indices(walk[t:t + 1], cam.centre[None])[0])
+    return model, X, view
+
+
+def test_union_matches_a_brute_force_pixel_count(scene):
+    _, X, _ = scene
+    rng = np.random.default_rng(0)
+    feats = features_from_fg(rng.uniform(0.6, 1, (H, W)))    # l > 0: no cancellation
+    got = union2d.union_log_likelihood(feats, X)
+    want = brute_force_union(feats, X)
+    assert got == pytest.approx(want, rel=0.03)      # boundary pixels may differ
+
+
+def test_overlapping_parts_count_once(scene):
+    _, X, _ = scene
+    feats = features_from_fg(silhouette(X))
+    true = union2d.union_log_likelihood(feats, X)
+    assert true > 0
+    # both legs on the left leg: the right leg's silhouette is left unexplained
+    stacked = X.copy()
+    stacked[[8, 9]] = X[[6, 7]]
+    assert union2d.union_log_likelihood(feats, stacked) < true - 5
+    # and a duplicate of a part adds nothing: the union of X with X is X
+    assert union2d.union_log_likelihood(feats, X[list(range(10))]) == pytest.approx(true)
+
+
+def test_local_search_raises_the_score_and_finds_the_leg(scene):
+    model, X, view = scene
+    feats = features_from_fg(silhouette(X))
+    start = X.copy()
+    start[8, :2] += [8.0, -6.0]                      # the right thigh off its place
+    start[9, 2] += 0.7                               # and the shin swung away
+    s0 = union2d.configuration_score(model, view, start, feats, 2.0)
+    Xr, s = union2d.refine_configuration(model, view, start, feats, 2.0,
+                                         np.random.default_rng(0), sweeps=12)
+    assert s > s0
+    assert s == pytest.approx(union2d.configuration_score(model, view, Xr, feats, 2.0))
+    leg = [MARKER_INDEX[n] for n in ("right_knee", "right_ankle")]
+    err = lambda Y: np.linalg.norm(markers2d_from_states(Y)[leg] -
+                                   markers2d_from_states(X)[leg], axis=-1).mean()
+    assert err(start) > 8
+    assert err(Xr) < 0.4 * err(start), (err(start), err(Xr))
