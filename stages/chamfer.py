@@ -36,7 +36,7 @@ class ChamferConfig:
     truncate_px: float = 20.0      # distances are clipped here (robust to clutter)
     sigma_px: float = 0.3          # log phi = -cost / sigma (chosen on walker/turn_left0)
     silhouette_weight: float = 1.0
-    coverage_weight: float = 1.0
+    coverage_weight: float = 2.0   # uncovered silhouette (chosen on the train renders)
     edge_weight: float = 0.5
     fg_threshold: float = 0.5      # p(foreground) above which a pixel is the person's
     coverage_points: int = 200     # foreground pixels sampled for the coverage term
