@@ -217,14 +217,16 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
     return cfg
 
 
-def load_config(action: str | None = None, path: Path | str | None = None) -> ActionConfig:
-    """The resolved config: defaults, then ``configs/ACTION.toml`` (or ``path``)."""
+def load_config(action: str | None = None, path: Path | str | None = None,
+                option: str = "--action") -> ActionConfig:
+    """The resolved config: defaults, then ``configs/ACTION.toml`` (or ``path``).
+    ``option`` is the command-line option that named the action (for the errors)."""
+    if action is not None and action not in ACTIONS:
+        raise ConfigError(f"{option}: unknown action '{action}' "
+                          f"(known: {', '.join(ACTIONS)})")
     if path is None:
         if action is None:
-            raise ConfigError("--action: give an action or a --config file")
-        if action not in ACTIONS:
-            raise ConfigError(f"--action: unknown action '{action}' "
-                              f"(known: {', '.join(ACTIONS)})")
+            raise ConfigError(f"{option}: give an action or a --config file")
         path = CONFIG_DIR / f"{action}.toml"
     path = Path(path)
     if not path.is_file():
@@ -237,7 +239,7 @@ def load_config(action: str | None = None, path: Path | str | None = None) -> Ac
     for key, value in data.items():
         if key == "action":
             if action is not None and value != action:
-                raise ConfigError(f"{path}: action '{value}' does not match --action {action}")
+                raise ConfigError(f"{path}: action '{value}' does not match {option} {action}")
             cfg = dataclasses.replace(cfg, action=value)
         elif key in _SECTIONS:
             cfg = dataclasses.replace(

@@ -126,7 +126,19 @@ PART_COLOURS = [(60, 60, 230), (0, 200, 255), (230, 120, 40), (255, 200, 90), (4
                 (120, 180, 255)]
 
 
-def _draw_axes(img: np.ndarray, X: np.ndarray, thickness: int = 1) -> None:
+def belief_samples(states: np.ndarray, weights: np.ndarray, n: int, seed: int) -> np.ndarray:
+    """``n`` samples (10, n, 5) of each part's belief: particles (10, N, 5) drawn by
+    their weights (10, N) (uniformly when a part's weights are not usable)."""
+    rng = np.random.default_rng(seed)
+    out = []
+    for p in range(N_PARTS):
+        w = np.where(np.isfinite(weights[p]) & (weights[p] > 0), weights[p], 0.0)
+        w = w / w.sum() if w.sum() > 0 else np.full(len(w), 1.0 / len(w))
+        out.append(states[p, rng.choice(len(w), size=n, p=w)])
+    return np.stack(out)
+
+
+def draw_axes(img: np.ndarray, X: np.ndarray, thickness: int = 1) -> None:
     """Draw part axes of states X (..., 10, 5) in their part colours."""
     E = endpoints_from_states(X.reshape(-1, N_PARTS, 5))
     for e in E:
@@ -148,15 +160,12 @@ def write_figures(run_dir: Path, video: Path, proposals: np.ndarray, chosen: dic
         raise InputError(f"--figures: frame {bad[0]} is outside 0..{len(proposals) - 1}")
     for t, img in zip(frames, read_frames(video, frames)):
         panels = [img.copy(), img.copy(), img.copy()]
-        _draw_axes(panels[0], proposals[t][:, :10].transpose(1, 0, 2).astype(float))
-        # 100 samples of each part's belief: particles resampled by their weights
-        rng = np.random.default_rng(t)
+        draw_axes(panels[0], proposals[t][:, :10].transpose(1, 0, 2).astype(float))
+        # as many samples of each part's belief as it has particles
         st, w = chosen["states"][t].astype(float), chosen["weights"][t].astype(float)
-        idx = np.stack([rng.choice(st.shape[1], size=st.shape[1], p=w[p] / w[p].sum())
-                        for p in range(N_PARTS)])
-        samples = st[np.arange(N_PARTS)[:, None], idx]                   # (10, N, 5)
-        _draw_axes(panels[1], samples.transpose(1, 0, 2))
-        _draw_axes(panels[2], chosen["map"][t][None].astype(float), thickness=3)
+        samples = belief_samples(st, w, st.shape[1], t)                  # (10, N, 5)
+        draw_axes(panels[1], samples.transpose(1, 0, 2))
+        draw_axes(panels[2], chosen["map"][t][None].astype(float), thickness=3)
         for p, title in zip(panels, ("proposals", "belief samples", "most likely")):
             cv2.putText(p, title, (10, 25), cv2.FONT_HERSHEY_SIMPLEX, 0.8, (255, 255, 255), 2)
         path = run_dir / "figures" / f"nbp2d_{t:05d}.png"

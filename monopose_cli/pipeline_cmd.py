@@ -8,7 +8,6 @@ import typer
 
 from .backend_opts import BackendOpt, SchedulerOpt
 from .config import load_config, override
-from .errors import MonoposeError
 from .runner import check_jobs
 
 
@@ -89,11 +88,7 @@ def register(app: typer.Typer) -> None:
         from .infer_job import run_infer
         from .runner import use_backend
         check_jobs(jobs)
-        from stages.mocap import ACTIONS
-        if model not in ACTIONS:    # load_config would blame --action, not infer's option
-            raise MonoposeError(f"--model: unknown action '{model}' "
-                                f"(known: {', '.join(ACTIONS)})")
-        cfg = load_config(model, config)
+        cfg = load_config(model, config, option="--model")
         with use_backend(backend, scheduler):
             r = run_infer(video, camera, background, cfg, out, models_dir, mocap, jobs, force,
                           not quiet)

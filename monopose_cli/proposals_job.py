@@ -172,7 +172,7 @@ class ProposalTask:
             feats = compute_features(img, self.background)
             st[k], sc[k] = proposals_from_features(feats, self.camera, self.config,
                                                    self.colour)
-            fg_px[k] = int(np.count_nonzero(feats.fg > 0.5))
+            fg_px[k] = int(np.count_nonzero(feats.fg > self.config.fg_min))
         return {"states": st, "scores": sc, "foreground_px": fg_px}
 
 
@@ -236,8 +236,8 @@ def person_mask(proposals_path: Path, min_person_px: int | None = None) -> np.nd
         if "foreground_px" not in f:
             return np.ones(len(f["done"]), bool)
         if min_person_px is None:
-            min_person_px = json.loads(f.attrs["config"])["proposals"].get("min_person_px",
-                                                                           400)
+            min_person_px = json.loads(f.attrs["config"])["proposals"].get(
+                "min_person_px", ProposalConfig.min_person_px)
         return f["foreground_px"][()] >= min_person_px
 
 

@@ -42,8 +42,8 @@ from .artifacts import stamp
 BACKENDS = ("loky", "dask")
 #: How long to try to reach a dask scheduler before giving up.
 CONNECT_TIMEOUT = "5s"
-#: The active backend: its name and, for dask, the connected ``distributed.Client``.
-_ACTIVE: dict = {"name": "loky", "client": None}
+#: The connected ``distributed.Client`` while :func:`use_backend` runs dask (else None).
+_DASK: dict = {"client": None}
 
 
 def check_backend(name: str, scheduler: str | None) -> None:
@@ -63,9 +63,9 @@ def use_backend(name: str = "loky", scheduler: str | None = None):
 
     ``"loky"`` (the default) changes nothing: joblib's worker processes on this machine.
     ``"dask"`` connects a ``distributed.Client`` to ``scheduler`` (e.g.
-    ``tcp://HOST:8786``, failing after :data:`CONNECT_TIMEOUT`) and makes it joblib's
-    backend for the block, so :func:`run_per_frame` (and any other joblib ``Parallel``
-    inside) sends its chunks to the cluster; ``jobs`` is then the cluster's business.
+    ``tcp://HOST:8786``, failing after :data:`CONNECT_TIMEOUT`), and :func:`map_tasks`
+    (so :func:`run_per_frame` too) sends its tasks to the cluster for the block;
+    ``jobs`` is then the cluster's business.
     The workers must be able to import monopose (``pip install -e .`` on each).
 
     Yields the client (None for loky). Raises :class:`InputError` naming ``--backend``
@@ -86,21 +86,13 @@ def use_backend(name: str = "loky", scheduler: str | None = None):
         why = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
         raise InputError(f"--scheduler: cannot reach the dask scheduler at {scheduler} "
                          f"({why})") from None
-    from joblib import parallel_config
-    previous = dict(_ACTIVE)
+    previous = _DASK["client"]
     try:
-        with parallel_config(backend="dask", client=client):
-            _ACTIVE.update(name="dask", client=client)
-            yield client
+        _DASK["client"] = client
+        yield client
     finally:
-        _ACTIVE.clear()
-        _ACTIVE.update(previous)
+        _DASK["client"] = previous
         client.close()
-
-
-def active_backend() -> str:
-    """The name of the backend in use (``"loky"`` or ``"dask"``)."""
-    return _ACTIVE["name"]
 
 
 def config_hash(config: dict) -> str:
@@ -271,7 +263,7 @@ def map_tasks(fn, tasks: list[tuple], jobs: int, progress: bool, desc: str,
               disable=not progress, leave=False) as bar:
         if not tasks:
             return
-        if _ACTIVE["name"] == "dask":
+        if _DASK["client"] is not None:
             results = _dask_results(fn, tasks)
         elif jobs == 1 or len(tasks) == 1:
             results = (fn(*args) for args in tasks)
@@ -301,7 +293,7 @@ def _dask_results(fn, tasks: list[tuple]):
     the stage's inputs) is scattered to the workers once rather than shipped with
     every task."""
     from joblib import Parallel, delayed, parallel_config
-    with parallel_config(backend="dask", client=_ACTIVE["client"], scatter=[fn]):
+    with parallel_config(backend="dask", client=_DASK["client"], scatter=[fn]):
         parallel = Parallel(return_as="generator")
     return parallel(delayed(_run_chunk)(fn, *args) for args in tasks)
 

@@ -22,7 +22,7 @@ from stages.errors import InputError
 from . import artifacts
 from .eval_job import (BONES, CENTRE_BGR, LEFT_BGR, RIGHT_BGR, crop_boxes, draw_skeleton,
                        put_label)
-from .nbp2d_job import _draw_axes
+from .nbp2d_job import belief_samples, draw_axes
 from .proposals_job import read_frames, read_run_inputs
 
 #: The 3D estimates ``show`` draws, best first: (name, file, stage attribute).
@@ -66,18 +66,6 @@ def _frame_of(f, path: Path, name: str, n_frames: int, frame: int, tail: tuple) 
     return d[frame].astype(float)
 
 
-def belief_samples(states: np.ndarray, weights: np.ndarray, n: int, seed: int) -> np.ndarray:
-    """``n`` samples (10, n, 5) of each part's belief: particles (10, N, 5) drawn by
-    their weights (10, N) (uniformly when a part's weights are not usable)."""
-    rng = np.random.default_rng(seed)
-    out = []
-    for p in range(N_PARTS):
-        w = np.where(np.isfinite(weights[p]) & (weights[p] > 0), weights[p], 0.0)
-        w = w / w.sum() if w.sum() > 0 else np.full(len(w), 1.0 / len(w))
-        out.append(states[p, rng.choice(len(w), size=n, p=w)])
-    return np.stack(out)
-
-
 def read_frame_view(run_dir: Path, frame: int, n_samples: int = N_SAMPLES) -> FrameView:
     """The frame, its belief samples and 3D pose; one-line errors for a frame outside the
     video, a run with nothing to show or artifacts of the wrong size."""
@@ -119,7 +107,7 @@ def _overlay(img: np.ndarray, view: FrameView, offset: np.ndarray, scale: float,
         st = view.samples.transpose(1, 0, 2).copy()                      # (n, 10, 5)
         st[..., :2] = (st[..., :2] - offset) * scale
         st[..., 3] *= scale                                              # px per metre
-        _draw_axes(img, st)
+        draw_axes(img, st)
     if view.markers_mm is not None:
         px = (view.camera.project(view.markers_mm / 1000.0) - offset) * scale
         draw_skeleton(img, px, (0, 0, 0), thickness + 2)

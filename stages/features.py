@@ -20,6 +20,8 @@ import numpy as np
 #: Probabilities are clipped to [EPS, 1 - EPS] before taking logs, so that a single
 #: pixel can cost at most -log(EPS) (a robust, bounded pixel likelihood).
 EPS = 0.03
+#: The log ratio log p / (1 - p) of a certain background pixel (its lower bound).
+LOG_RATIO_MIN = float(np.log(EPS / (1 - EPS)))
 
 
 # ------------------------------------------------------------------ background

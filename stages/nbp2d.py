@@ -127,9 +127,7 @@ def joint_score(model: LimbModel, view: int, X: np.ndarray, loglik) -> float:
     in front of it in V's depth order carry no evidence about it) and the log
     kinematic conditionals (parent to child)."""
     s = sum(float(loglik(p, X[p:p + 1], X)[0]) for p in range(N_PARTS))
-    for a, b in KINEMATIC_EDGES:
-        s += float(model.conditional(view, a, b).log_density(X[a:a + 1], X[b:b + 1])[0, 0])
-    return s + float(np.log(model.view_prior[view]))
+    return s + union2d.kinematic_score(model, view, X)
 
 
 def _solve_view(features, proposals, model, view, colour_model, n_particles, n_iter, rng,
@@ -179,9 +177,9 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
         cands.append((v, score, st, w, X))
         vm = (N_VIEWS - v) % N_VIEWS
         Xm = X[list(PART_MIRROR)]
-        loglik = _likelihood(features, model, vm, colour_model, rng, ep)
-        cands.append((vm, joint_score(model, vm, Xm, loglik), st[list(PART_MIRROR)],
-                      w[list(PART_MIRROR)], Xm))
+        score_m = None if config.union_weight > 0 else joint_score(   # else rescored below
+            model, vm, Xm, _likelihood(features, model, vm, colour_model, rng, ep))
+        cands.append((vm, score_m, st[list(PART_MIRROR)], w[list(PART_MIRROR)], Xm))
     if config.union_weight > 0:
         cands = [rescore(c, features, model, config, rng) for c in cands]
     cands.sort(key=lambda c: -c[1])

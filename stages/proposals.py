@@ -46,7 +46,7 @@ import numpy as np
 from .body.camera import Camera
 from .body.skeleton import N_PARTS, PART_LENGTHS, PART_RADII
 from .errors import ConfigError
-from .features import EPS, Features, compute_features
+from .features import LOG_RATIO_MIN, Features, compute_features
 
 #: Stations along the axis and the local coordinates of the sample points.
 N_ALONG = 8
@@ -156,7 +156,7 @@ def inside_trapezoids(points: np.ndarray, occluders: np.ndarray,
     return np.any((np.abs(along) <= half) & (np.abs(across) <= r), axis=-1)
 
 
-def _bilinear(image: np.ndarray, pts: np.ndarray, border: float) -> np.ndarray:
+def bilinear(image: np.ndarray, pts: np.ndarray, border: float) -> np.ndarray:
     """Bilinear lookup of ``image`` (H, W) at points (n, P, 2) -> (n, P) float32."""
     n, P = pts.shape[:2]
     out = np.empty((n, P), np.float32)
@@ -290,14 +290,14 @@ def part_log_likelihood(features: Features, X: np.ndarray, part: int,
     if n == 0:
         return np.zeros(0)
     pts = sample_points(X, part)                                          # (n, P, 2)
-    l = _bilinear(features.log_ratio, pts, float(np.log(EPS / (1 - EPS))))
+    l = bilinear(features.log_ratio, pts, LOG_RATIO_MIN)
     # inside: l = log p_fg/p_bg should be high; side bands: -l should be high
     ll = np.where(GRID_INSIDE, l, -l).astype(np.float64)
     use = np.ones((n, N_POINTS), bool)
     if occluders is not None and occluder_parts is not None and len(occluder_parts):
         use &= ~inside_trapezoids(pts, occluders, occluder_parts)     # ignored (§4.2)
     if colour_model is not None:
-        lab = np.stack([_bilinear(np.ascontiguousarray(features.lab[..., k]), pts, 0.0)
+        lab = np.stack([bilinear(np.ascontiguousarray(features.lab[..., k]), pts, 0.0)
                         for k in range(3)], axis=-1)
         col = colour_model.log_ratio(lab, part)
         ll = ll + np.where(GRID_INSIDE, colour_model.weight * col, 0.0)
@@ -351,7 +351,7 @@ class ProposalConfig:
     colour_frames : int
         Frames of the first (silhouette-only) pass that fit the colour model.
     min_person_px : int
-        A frame with fewer foreground pixels (p(fg) > 0.5) than this shows no person:
+        A frame with fewer foreground pixels (p(fg) > fg_min) than this shows no person:
         it is reported, and the later stages do not trust its image.
     """
 
@@ -448,7 +448,7 @@ def make_grid(features: Features, config: ProposalConfig,
         A = np.hstack([Rm, off[:, None]])
         kw = dict(dsize=(int(size[0]), int(size[1])), flags=cv2.INTER_LINEAR,
                   borderMode=cv2.BORDER_CONSTANT)
-        rr = cv2.warpAffine(lr, A, borderValue=float(np.log(EPS / (1 - EPS))), **kw)
+        rr = cv2.warpAffine(lr, A, borderValue=LOG_RATIO_MIN, **kw)
         rm = cv2.warpAffine(m8, A, flags=cv2.INTER_NEAREST, dsize=kw["dsize"])
         st = config.stride * coarse
         cy, cx = np.nonzero(rm[::st, ::st])

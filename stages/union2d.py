@@ -25,9 +25,9 @@ import cv2
 import numpy as np
 
 from .body.skeleton import N_PARTS, PART_LENGTHS, PART_RADII
-from .features import Features
+from .features import LOG_RATIO_MIN, Features
 from .limbs2d import KINEMATIC_EDGES, LimbModel, log_jacobian, wrap_angle
-from .proposals import KAPPA, inside_trapezoids, region_areas
+from .proposals import KAPPA, bilinear, inside_trapezoids, region_areas
 
 #: Initial step sizes of the local search per state dimension (u, v px; phi rad;
 #: relative scale; foreshortening), halved every 4 sweeps.
@@ -154,11 +154,8 @@ def _union_points(features: Features, X: np.ndarray) -> tuple:
 
 
 def _lookup(features: Features, pts: np.ndarray) -> np.ndarray:
-    """Bilinear l at points (n, Q, 2) -> (n, Q); off the image: the background value."""
-    lr = features.log_ratio
-    return cv2.remap(lr, pts[..., 0].astype(np.float32), pts[..., 1].astype(np.float32),
-                     cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
-                     borderValue=float(lr.min())).astype(np.float64)
+    """Bilinear l at points (n, Q, 2) -> (n, Q); off the image: background's bound."""
+    return bilinear(features.log_ratio, pts, LOG_RATIO_MIN).astype(np.float64)
 
 
 def refine_configuration(model: LimbModel, view: int, X0: np.ndarray, features: Features,
