@@ -198,6 +198,7 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.track.min_std > 0, "track.min_std", "must be > 0"),
         (cfg.track.estimate in ("mean", "map"), "track.estimate", "must be 'mean' or 'map'"),
         (cfg.track.ground_sigma_m >= 0, "track.ground_sigma_m", "must be >= 0"),
+        (cfg.track.balance_m >= 0, "track.balance_m", "must be >= 0"),
         (cfg.track.refine_iter >= 0, "track.refine_iter", "must be >= 0"),
         (cfg.track.restarts >= 1, "track.restarts", "must be >= 1"),
         (0 <= cfg.track.outlier_weight < 1, "track.outlier_weight", "must be within 0..1"),

@@ -67,20 +67,29 @@ class RefineTask:
     camera: object
     chamfer_config: chamfer.ChamferConfig
     config: track3d.TrackConfig
+    stance: track3d.Stance | None = None
 
     def __call__(self, poses: np.ndarray, feats: list) -> np.ndarray:
         return np.stack([fit2d.refine_to_image(Y[None], self.camera, f, self.chamfer_config,
                                                self.config.refine_sigma_px,
-                                               self.config.refine_iter)[0]
+                                               self.config.refine_iter,
+                                               fit2d.prior_sigmas(self.config.refine_root_m),
+                                               prior_residuals=self._prior())[0]
                          for Y, f in zip(poses, feats)])
+
+    def _prior(self):
+        if self.stance is None:
+            return None
+        return lambda Y: track3d.stance_residuals(Y, self.stance)
 
 
 def refine_poses(poses: np.ndarray, camera, feats: list, chamfer_config, config, jobs: int,
-                 progress: bool) -> np.ndarray:
+                 progress: bool, stance: track3d.Stance | None = None) -> np.ndarray:
     """Each tracked pose (T, 47) fitted to its frame's silhouette and edges, with the
-    smoothed pose as the prior mean (:func:`stages.fit2d.refine_to_image`)."""
+    smoothed pose as the prior mean (:func:`stages.fit2d.refine_to_image`), and the
+    :func:`stages.track3d.stance_residuals` as a prior when ``stance`` is given."""
     chunks = chunks_of(range(len(poses)), 8)
-    results = map_tasks(RefineTask(camera, chamfer_config, config),
+    results = map_tasks(RefineTask(camera, chamfer_config, config, stance),
                         [(poses[c], [feats[t] for t in c]) for c in chunks], jobs, progress,
                         "track: refine", [len(c) for c in chunks])
     return track3d.normalise_pose(np.concatenate(list(results)))
@@ -125,10 +134,11 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
         print(f"{out}: made with another config or inputs; recomputing", file=sys.stderr)
     feats = frame_features(video, background, info.n_frames, chamfer_config, config.seed,
                            jobs, progress)
-    ground = None
-    if config.ground_sigma_m > 0:
+    stance = None
+    if config.ground_sigma_m > 0 or config.balance_m > 0:
         predictor, _ = artifacts.load_predictor(model_path)
-        ground = predictor.ground_height
+        stance = track3d.Stance(predictor.ground_height, config.ground_sigma_m,
+                                config.balance_m)
 
     person = read_person(run_dir, len(expected))
 
@@ -136,8 +146,8 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
         if not person[t]:       # no person in the image: the temporal model bridges it
             return np.zeros(len(Y))
         ll = chamfer.log_likelihood(Y, camera, feats[t], chamfer_config)
-        if ground is not None:
-            ll = ll + track3d.ground_log_prior(Y, ground, config.ground_sigma_m)
+        if stance is not None:
+            ll = ll + track3d.stance_log_prior(Y, stance)
         return ll
 
     res = track3d.track(samples, expected, rates, fps, loglik, config,
@@ -145,7 +155,7 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     smoothed = res.pose
     if config.refine_iter > 0:
         refined = refine_poses(res.pose, camera, feats, chamfer_config, config, jobs,
-                               progress)
+                               progress, stance)
         res.pose = np.where(person[:, None], refined, res.pose)
         res.log_likelihood = np.array([loglik(t, res.pose[t][None])[0]
                                        for t in range(len(res.pose))])

@@ -159,10 +159,16 @@ def refine(Y0: np.ndarray, residuals, sigma_prior: np.ndarray | None = None,
 
 
 def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: float = 1.0,
-                    n_iter: int = 10, sigma_prior: np.ndarray | None = None) -> np.ndarray:
+                    n_iter: int = 10, sigma_prior: np.ndarray | None = None,
+                    prior_residuals=None) -> np.ndarray:
     """Fit poses of one frame to its image: least squares on the Chamfer residuals of
     :func:`stages.chamfer.chamfer_residuals` (silhouette, coverage, visible edges),
-    pulled toward Y0 by the prior.
+    pulled toward Y0 by the prior, and optionally by a pose prior's residuals r_p:
+
+        E(delta) = ||r_chamfer||^2 / sigma_px^2 + ||r_p(Y)||^2 + ||delta / sigma_prior||^2
+
+    (e.g. :func:`stages.track3d.stance_residuals`: feet on the ground, pelvis over the
+    feet, which fix the depth along the viewing ray that the silhouette hardly does).
 
     Parameters
     ----------
@@ -173,11 +179,18 @@ def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: flo
     config : stages.chamfer.ChamferConfig
     sigma_px : float
         Residuals are divided by it (pixels).
+    prior_residuals : callable ``r_p(Y (n, 47)) -> (n, R)``, or None
 
     Returns
     -------
     ndarray of shape (N, 47)
     """
     from .chamfer import chamfer_residuals
-    return refine(Y0, lambda Y, rows: chamfer_residuals(Y, camera, feats, config) / sigma_px,
-                  sigma_prior, n_iter)
+
+    def residuals(Y: np.ndarray, rows: np.ndarray) -> np.ndarray:
+        r = chamfer_residuals(Y, camera, feats, config) / sigma_px
+        if prior_residuals is None:
+            return r
+        return np.concatenate([r, prior_residuals(Y)], axis=1)
+
+    return refine(Y0, residuals, sigma_prior, n_iter)

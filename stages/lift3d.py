@@ -27,7 +27,8 @@ import numpy as np
 from .body import quaternion as quat
 from .body.camera import Camera, look_at_rotation
 from .body.skeleton import (GAMMA, MARKER_INDEX, N_PARTS, PART_LENGTHS, PART_MIRROR, THETA,
-                            XI, Y_DIM, forward_kinematics, mirror_pose, part_endpoints)
+                            XI, Y_DIM, forward_kinematics, lowest_ankle, mirror_pose,
+                            part_endpoints)
 from .body.state2d import SCALE, endpoints_from_states
 from .moe import MixtureOfExperts
 
@@ -360,9 +361,7 @@ class PosePredictor:
 def lowest_ankle_height(poses: np.ndarray) -> float:
     """The median height (m) of the lower ankle over poses (N, 47): where the feet are
     when the person stands on the ground plane y = 0."""
-    pts = forward_kinematics(poses).points
-    ankles = pts[:, [MARKER_INDEX["left_ankle"], MARKER_INDEX["right_ankle"]], 1]
-    return float(np.median(ankles.min(axis=1)))
+    return float(np.median(lowest_ankle(forward_kinematics(poses).points)))
 
 
 def fit_predictor(pairs: TrainingPairs, theta_experts: int, theta_ridge: float,

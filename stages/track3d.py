@@ -26,7 +26,7 @@ import numpy as np
 
 from . import nbp
 from .body import quaternion as quat
-from .body.skeleton import MARKER_INDEX, Y_DIM, forward_kinematics
+from .body.skeleton import MARKER_INDEX, Y_DIM, forward_kinematics, lowest_ankle
 
 N_QUATS = (Y_DIM - 3) // 4          # Gamma and the 10 joints
 
@@ -40,12 +40,16 @@ class TrackConfig:
     proposal_bandwidth: float = 0.5 # MoE-sample kernel, in units of the temporal std
     min_std: float = 0.002          # floor of every temporal standard deviation
     estimate: str = "mean"          # the reported pose: belief "mean" or "map"
-    ground_sigma_m: float = 0.0     # lowest ankle near its standing height (0: off)
+    # the stance prior (chosen on the train renders): the lower ankle at its standing
+    # height within ground_sigma_m, the pelvis over the ankles' midpoint within balance_m
+    ground_sigma_m: float = 0.02    # (0: off)
+    balance_m: float = 0.15         # (0: off; train clips: rms 0.07 walking, 0.14 dancing)
     restarts: int = 4               # independent runs; the best-explained one is kept
     outlier_weight: float = 0.0     # weight of psi^T's broad component (0: the paper's)
     outlier_scale: float = 10.0     # its standard deviations, in units of Sigma_T's
     refine_iter: int = 10           # LM iterations fitting each tracked pose to its image
     refine_sigma_px: float = 1.0    # the image residuals' scale in that fit
+    refine_root_m: float = 1.0      # that fit's prior std (m) of the root around the track
     seed: int = 0
 
 
@@ -151,13 +155,40 @@ class TemporalGaussian:
         return x_from + rng.standard_normal(x_from.shape) * self.std * scale
 
 
-def ground_log_prior(Y: np.ndarray, height: float, sigma: float) -> np.ndarray:
-    """log N(lowest ankle height; height, sigma^2) (up to a constant) of poses (N, 47)
-    on the world ground plane y = 0 (FORMATS.md): a person stands on the floor most of
-    the time."""
+@dataclass(frozen=True)
+class Stance:
+    """How a person stands on the world ground plane y = 0 (FORMATS.md), learned from
+    the train clips: the lower ankle at ``height`` (m) give or take ``ground_sigma``,
+    the pelvis above the ankles' midpoint up to a horizontal offset of ``balance``
+    (m, rms). A term whose sigma is 0 is left out."""
+
+    height: float
+    ground_sigma: float
+    balance: float
+
+
+def stance_residuals(Y: np.ndarray, stance: Stance) -> np.ndarray:
+    """Whitened stance residuals (N, R <= 3) of poses (N, 47):
+
+        r = [(h_low - h) / sigma_g, (pelvis - ankle midpoint)_{x,z} / sigma_b]
+
+    A monocular silhouette hardly fixes the depth along the viewing ray; through the
+    calibrated camera the ground contact and the balance over the feet do.
+    """
     pts = forward_kinematics(Y).points
-    low = pts[:, [MARKER_INDEX["left_ankle"], MARKER_INDEX["right_ankle"]], 1].min(axis=1)
-    return -0.5 * ((low - height) / sigma) ** 2
+    r = []
+    if stance.ground_sigma > 0:
+        r.append(((lowest_ankle(pts) - stance.height) / stance.ground_sigma)[:, None])
+    if stance.balance > 0:
+        ankles = pts[:, [MARKER_INDEX["left_ankle"], MARKER_INDEX["right_ankle"]]]
+        r.append((pts[:, 0] - ankles.mean(axis=1))[:, [0, 2]] / stance.balance)
+    return np.concatenate(r, axis=1) if r else np.zeros((len(Y), 0))
+
+
+def stance_log_prior(Y: np.ndarray, stance: Stance) -> np.ndarray:
+    """log p(stance | Y) = -||r||^2 / 2 (up to a constant), shape (N,)."""
+    r = stance_residuals(Y, stance)
+    return -0.5 * np.sum(r * r, axis=1)
 
 
 # ------------------------------------------------------------------ smoothing

@@ -183,13 +183,49 @@ def test_temporal_mixture_density_and_samples():
     np.testing.assert_allclose(draws.var(0), (0.75 + 25.0) * std ** 2, rtol=0.05)
 
 
-def test_ground_prior_of_a_lifted_pose():
+def test_stance_prior_of_a_lifted_and_a_shifted_pose():
     clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
     Y = clip.Y[:1].copy()
     from stages.body.skeleton import MARKER_INDEX, forward_kinematics
     pts = forward_kinematics(Y).points[0]
     low = min(pts[MARKER_INDEX["left_ankle"], 1], pts[MARKER_INDEX["right_ankle"], 1])
+    offset = (pts[0] - 0.5 * (pts[MARKER_INDEX["left_ankle"]]
+                              + pts[MARKER_INDEX["right_ankle"]]))[[0, 2]]
     up = Y.copy()
-    up[0, 1] += 0.1                                 # 10 cm higher
-    lp = track3d.ground_log_prior(np.concatenate([Y, up]), low, 0.05)
-    np.testing.assert_allclose(lp, [0.0, -0.5 * (0.1 / 0.05) ** 2], atol=1e-9)
+    up[0, 1] += 0.1                                 # 10 cm higher: the balance is kept
+    stance = track3d.Stance(height=low, ground_sigma=0.05, balance=0.2)
+    lp = track3d.stance_log_prior(np.concatenate([Y, up]), stance)
+    balance = -0.5 * np.sum((offset / 0.2) ** 2)
+    np.testing.assert_allclose(lp, [balance, balance - 0.5 * (0.1 / 0.05) ** 2], atol=1e-9)
+    # the ground term alone; the balance term alone
+    only_ground = track3d.Stance(height=low, ground_sigma=0.05, balance=0.0)
+    np.testing.assert_allclose(track3d.stance_residuals(up, only_ground), [[0.1 / 0.05]],
+                               atol=1e-9)
+    only_balance = track3d.Stance(height=low, ground_sigma=0.0, balance=0.2)
+    np.testing.assert_allclose(track3d.stance_residuals(up, only_balance), [offset / 0.2],
+                               atol=1e-9)
+
+
+def test_a_depth_shifted_pose_comes_back_by_the_image_or_the_stance(rendered):
+    # the true pose slid 0.3 m along its viewing ray projects almost where it was; a
+    # tight prior on the root (0.3 m) holds it there against the image, the feet on the
+    # ground pull it back; with a free root the image alone brings it back
+    Y, cam, cf = rendered
+    from stages import fit2d
+    from stages.body.skeleton import forward_kinematics, lowest_ankle
+    ray = (Y[:3] - cam.centre) / np.linalg.norm(Y[:3] - cam.centre)
+    Y0 = Y.copy()
+    Y0[:3] += 0.3 * ray
+    stance = track3d.Stance(float(lowest_ankle(forward_kinematics(Y[None]).points)[0]),
+                            ground_sigma=0.02, balance=0.0)
+
+    def depth_error(root_sigma, prior=None):
+        Y1 = fit2d.refine_to_image(Y0[None], cam, cf, chamfer.ChamferConfig(), 1.0, 10,
+                                   fit2d.prior_sigmas(root_sigma), prior_residuals=prior)[0]
+        return abs((Y1[:3] - Y[:3]) @ ray)
+
+    held = depth_error(0.3)
+    grounded = depth_error(0.3, lambda A: track3d.stance_residuals(A, stance))
+    free = depth_error(3.0)
+    assert held > 0.15 and grounded < 0.6 * held, (held, grounded)
+    assert free < 0.03, free

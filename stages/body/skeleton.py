@@ -195,6 +195,22 @@ def part_endpoints(points: np.ndarray) -> np.ndarray:
     return points[..., PART_POINT_INDEX, :]
 
 
+def lowest_ankle(points: np.ndarray) -> np.ndarray:
+    """World height (y, FORMATS.md's up axis) of the lower of the two ankles.
+
+    Parameters
+    ----------
+    points : ndarray of shape (..., 16, 3)
+        From :func:`forward_kinematics`, world frame.
+
+    Returns
+    -------
+    ndarray of shape (...,)
+    """
+    ankles = [MARKER_INDEX["left_ankle"], MARKER_INDEX["right_ankle"]]
+    return points[..., ankles, 1].min(axis=-1)
+
+
 def mirror_pose(Y: np.ndarray) -> np.ndarray:
     """Left-right mirror image of poses Y across the world plane z = 0.
 
