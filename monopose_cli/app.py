@@ -197,7 +197,8 @@ def nbp2d_cmd(run: Path = typer.Argument(..., help="A run folder with proposals.
         typer.echo(f"figure: {p}")
     if truth is not None:
         a = nbp2d_accuracy(run, truth)
-        typer.echo(f"2D error of map/markers2d: {a['mean_px']:.1f} px")
+        typer.echo(f"2D error of map/markers2d: {a['mean_px']:.1f} px "
+                   f"({a['mirror_px']:.1f} px up to a left/right exchange)")
 
 
 def _parse_list(text: str, kind, name: str) -> tuple:

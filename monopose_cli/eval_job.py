@@ -28,7 +28,7 @@ import numpy as np
 from stages.body.camera import Camera
 from stages.body.skeleton import MARKER_INDEX, MARKER_NAMES
 from stages.errors import InputError
-from stages.evaluate import error_summary
+from stages.evaluate import error_summary, mirror_invariant_errors_2d
 
 from . import artifacts
 from .proposals_job import INPUTS_NAME, read_run_camera, read_run_inputs
@@ -43,7 +43,8 @@ FIGURES_DIR = "figures"
 PER_FRAME_NAME = "eval_per_frame.png"
 OVERLAY_NAME = "eval_overlay.png"
 OVERLAY_VIDEO_NAME = "eval_overlay.avi"
-#: Keys of each stage's entry in the JSON report.
+#: Keys of each stage's entry in the JSON report (with ``image_px`` of moe and track and
+#: ``mirror_px`` of nbp2d where known).
 JSON_KEYS = {"nbp2d": ("mean_px", "per_marker_px", "per_frame_px"),
              "moe": ("mean_mm", "rel_mm", "pa_mm", "per_marker_mm", "per_frame_mm"),
              "track": ("mean_mm", "rel_mm", "pa_mm", "per_marker_mm", "per_frame_mm")}
@@ -211,13 +212,15 @@ def errors_2d(estimate_px: np.ndarray, truth_px: np.ndarray) -> dict:
 
     Returns
     -------
-    dict with ``mean_px`` (float), ``per_marker_px`` (name -> px) and ``per_frame_px``
-    (list of T floats).
+    dict with ``mean_px`` (float), ``per_marker_px`` (name -> px), ``per_frame_px``
+    (list of T floats) and ``mirror_px``, the mean error up to a left/right exchange
+    (:func:`stages.evaluate.mirror_invariant_errors_2d`).
     """
     e = np.linalg.norm(np.asarray(estimate_px, float) - np.asarray(truth_px, float), axis=-1)
     return {"mean_px": float(e.mean()),
             "per_marker_px": {n: float(v) for n, v in zip(MARKER_NAMES, e.mean(0))},
-            "per_frame_px": e.mean(1).tolist()}
+            "per_frame_px": e.mean(1).tolist(),
+            "mirror_px": float(mirror_invariant_errors_2d(estimate_px, truth_px).mean())}
 
 
 def stage_metrics(stages: dict[str, np.ndarray], truth: Truth) -> tuple[dict, list[str]]:
@@ -573,7 +576,7 @@ def evaluate_run(run_dir: Path | str, truth_path: Path | str, n_markers: int = 1
 
 def json_report(results: dict) -> dict:
     """The ``--json`` object: per evaluated stage its JSON_KEYS, and ``info``."""
-    out = {s: {k: results[s][k] for k in keys + ("image_px",) if k in results[s]}
+    out = {s: {k: results[s][k] for k in keys + ("image_px", "mirror_px") if k in results[s]}
            for s, keys in JSON_KEYS.items() if s in results}
     out["info"] = results["info"]
     return out
@@ -593,7 +596,9 @@ def format_table(results: dict) -> str:
             px = f"{r['image_px']:9.1f}" if "image_px" in r else f"{'-':>9}"
             lines.append(f"{s:<8}{r['mean_mm']:9.1f}{r['rel_mm']:9.1f}{r['pa_mm']:9.1f}{px}")
     if "nbp2d" in results:
-        lines.append(f"{'nbp2d':<8}{results['nbp2d']['mean_px']:9.1f} px (2D, map/markers2d)")
+        r = results["nbp2d"]
+        lines.append(f"{'nbp2d':<8}{r['mean_px']:9.1f} px (2D, map/markers2d; "
+                     f"{r['mirror_px']:.1f} px up to a left/right exchange)")
     lines += [f"note: {n}" for n in info["notes"]]
     lines += [f"figure: {p}" for p in info["figures"]]
     return "\n".join(lines)

@@ -176,13 +176,13 @@ def write_figures(run_dir: Path, video: Path, proposals: np.ndarray, chosen: dic
 
 
 def nbp2d_accuracy(run_dir: Path, truth_path: Path) -> dict:
-    """Mean 2D error (px) of ``map/markers2d`` against truth ``markers2d``."""
+    """2D error (px) of ``map/markers2d`` against truth ``markers2d``: ``mean_px`` as
+    labelled, ``mirror_px`` up to a left/right exchange (:func:`eval_job.errors_2d`)."""
+    from .eval_job import errors_2d
     with h5py.File(Path(run_dir) / OUT_NAME, "r") as f:
         est = f["map/markers2d"][()]
     with h5py.File(truth_path, "r") as f:
         gt = f["markers2d"][()]
     if gt.shape != est.shape:
         raise InputError(f"{truth_path}: markers2d has shape {gt.shape}, the run {est.shape}")
-    e = np.linalg.norm(est - gt, axis=-1)
-    return {"mean_px": float(e.mean()), "per_marker_px": dict(zip(MARKER_NAMES,
-                                                                  e.mean(0).tolist()))}
+    return errors_2d(est, gt)

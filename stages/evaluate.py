@@ -10,12 +10,29 @@ from __future__ import annotations
 
 import numpy as np
 
-from .body.skeleton import MARKER_NAMES
+from .body.skeleton import MARKER_MIRROR, MARKER_NAMES
 
 
 def marker_errors(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
     """Distances (T, 15) between estimated and true markers (T, 15, 3)."""
     return np.linalg.norm(np.asarray(estimate, float) - np.asarray(truth, float), axis=-1)
+
+
+def mirror_invariant_errors_2d(estimate: np.ndarray, truth: np.ndarray) -> np.ndarray:
+    """Per-frame mean 2D error (T,) up to a left/right exchange of the whole body: the
+    smaller of the error as labelled and with every left and right marker swapped.
+
+    A silhouette hardly tells the left limbs from the right ones; this error shows how
+    much of the labelled error is that exchange alone.
+
+    Parameters
+    ----------
+    estimate, truth : ndarray of shape (T, 15, 2)
+    """
+    est, gt = np.asarray(estimate, float), np.asarray(truth, float)
+    as_is = np.linalg.norm(est - gt, axis=-1).mean(axis=1)
+    swapped = np.linalg.norm(est[:, list(MARKER_MIRROR)] - gt, axis=-1).mean(axis=1)
+    return np.minimum(as_is, swapped)
 
 
 def pelvis_relative(markers: np.ndarray) -> np.ndarray:

@@ -151,9 +151,28 @@ def test_2d_error_and_skip_without_truth_2d(tmp_path):
     assert r["nbp2d"]["mean_px"] == pytest.approx(5, abs=1e-3)
     assert r["nbp2d"]["per_marker_px"]["left_wrist"] == pytest.approx(5, abs=1e-3)
     assert len(r["nbp2d"]["per_frame_px"]) == T
+    assert r["nbp2d"]["mirror_px"] == pytest.approx(5, abs=1e-3)   # a shift is no exchange
     r = evaluate_run(run, write_truth(tmp_path / "t3d.h5", gt), figures=False)
     assert "nbp2d" not in r and "moe" in r
     assert any("no markers2d" in n for n in r["info"]["notes"])
+
+
+def test_mirror_invariant_2d_error_forgives_only_a_whole_left_right_exchange():
+    from stages.body.skeleton import MARKER_NAMES
+    from stages.evaluate import mirror_invariant_errors_2d
+    rng = np.random.default_rng(0)
+    gt = rng.uniform(0, 200, (3, 15, 2))
+    names = list(MARKER_NAMES)
+    swap = [names.index(n.replace("left", "@").replace("right", "left").replace("@", "right"))
+            for n in names]
+    est = gt.copy()
+    est[0] = gt[0, swap]                        # frame 0: left and right exchanged
+    est[1] = gt[1, swap] + [6.0, 8.0]           # frame 1: exchanged and shifted by 10 px
+    est[2, names.index("left_wrist")] += [0.0, 15.0]   # frame 2: one marker 15 px off
+    e = mirror_invariant_errors_2d(est, gt)
+    np.testing.assert_allclose(e, [0.0, 10.0, 1.0], atol=1e-9)
+    labelled = np.linalg.norm(est - gt, axis=-1).mean(1)
+    assert labelled[0] > 10 and labelled[1] > 10          # as labelled, both are far off
 
 
 def naive_project(camera, X: np.ndarray) -> np.ndarray:
@@ -208,7 +227,7 @@ def test_cli_json_and_figures(full_run):
     for s in ("moe", "track"):
         assert set(out[s]) == {"mean_mm", "rel_mm", "pa_mm", "per_marker_mm", "per_frame_mm",
                                "image_px"}
-    assert set(out["nbp2d"]) == {"mean_px", "per_marker_px", "per_frame_px"}
+    assert set(out["nbp2d"]) == {"mean_px", "per_marker_px", "per_frame_px", "mirror_px"}
     assert out["moe"]["mean_mm"] == pytest.approx(10, abs=1e-3)
     assert out["track"]["mean_mm"] == pytest.approx(5, abs=1e-3)
     assert out["nbp2d"]["mean_px"] == pytest.approx(5, abs=1e-3)
