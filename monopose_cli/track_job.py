@@ -150,24 +150,31 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
             ll = ll + track3d.stance_log_prior(Y, stance)
         return ll
 
-    res = track3d.track(samples, expected, rates, fps, loglik, config,
-                        np.random.default_rng(config.seed))
-    smoothed = res.pose
+    runs = track3d.smoothing_runs(samples, expected, rates, fps, loglik, config,
+                                  np.random.default_rng(config.seed))
+    smoothed = np.stack([r.pose for r in runs], 1)                     # (T, K, 47)
     if config.refine_iter > 0:
-        refined = refine_poses(res.pose, camera, feats, chamfer_config, config, jobs,
-                               progress, stance)
-        res.pose = np.where(person[:, None], refined, res.pose)
-        res.log_likelihood = np.array([loglik(t, res.pose[t][None])[0]
-                                       for t in range(len(res.pose))])
-    write_track(out, res, cfg, inputs, fps, smoothed)
+        T, K = smoothed.shape[:2]
+        flat = np.swapaxes(smoothed, 0, 1).reshape(K * T, -1)          # run by run
+        refined = refine_poses(flat, camera, feats * K, chamfer_config, config, jobs,
+                               progress, stance).reshape(K, T, -1)
+        for r, Y in zip(runs, refined):
+            r.pose = np.where(person[:, None], Y, r.pose)
+            r.log_likelihood = np.array([loglik(t, r.pose[t][None])[0] for t in range(T)])
+    path = track3d.combine_runs(np.stack([r.pose for r in runs], 1),
+                                np.stack([r.log_likelihood for r in runs], 1),
+                                config.motion_m_per_s / fps)
+    res = track3d.pick_path(runs, path)
+    write_track(out, res, cfg, inputs, fps, smoothed[np.arange(len(path)), path], path)
     return {"out": str(out), "frames": len(expected), "cached": False}
 
 
 def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
-                fps: float, smoothed: np.ndarray | None = None) -> None:
+                fps: float, smoothed: np.ndarray | None = None,
+                run: np.ndarray | None = None) -> None:
     """The FORMATS.md tracking artifact, written atomically: ``pose`` and ``markers3d``
     are the reported (refined) poses, ``smoothed/pose`` the belief means before the
-    image fit."""
+    image fit, ``smoothed/run`` which smoother run each frame took."""
     markers = forward_kinematics(res.pose).markers * 1e3
     with artifacts.atomic_h5(out) as f:
         artifacts.stamp(f, STAGE, cfg, inputs)
@@ -182,4 +189,6 @@ def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
         f.create_dataset("log_likelihood", data=res.log_likelihood)
         if smoothed is not None:
             f.create_dataset("smoothed/pose", data=smoothed)
+        if run is not None:
+            f.create_dataset("smoothed/run", data=run.astype(np.int16))
         f.create_dataset("done", data=np.ones(len(res.pose), bool))

@@ -13,6 +13,10 @@ whole batch, so every belief is a smoothed marginal
 
     b_t(Y_t) ∝ phi(I_t | Y_t) m_{t-1 -> t}(Y_t) m_{t+1 -> t}(Y_t).
 
+Particle smoothing depends on its random draws (each belief collapses onto few
+particles), so several runs are made and :func:`combine_runs` takes, by Viterbi, the
+path through their per-frame poses that explains the images best without jumping.
+
 The state is the pose vector Y (47) itself; each frame's quaternions are put on the
 hemisphere of a reference sequence that is continuous in time, so nearby poses are
 nearby vectors and the Gaussian kernels are meaningful.
@@ -44,7 +48,8 @@ class TrackConfig:
     # height within ground_sigma_m, the pelvis over the ankles' midpoint within balance_m
     ground_sigma_m: float = 0.02    # (0: off)
     balance_m: float = 0.15         # (0: off; train clips: rms 0.07 walking, 0.14 dancing)
-    restarts: int = 4               # independent runs; the best-explained one is kept
+    restarts: int = 4               # independent runs, combined by combine_runs
+    motion_m_per_s: float = 3.0     # a marker's typical speed, for combine_runs (sigma = / fps)
     outlier_weight: float = 0.0     # weight of psi^T's broad component (0: the paper's)
     outlier_scale: float = 10.0     # its standard deviations, in units of Sigma_T's
     refine_iter: int = 10           # LM iterations fitting each tracked pose to its image
@@ -242,10 +247,10 @@ class TrackResult:
     log_likelihood: np.ndarray
 
 
-def track(samples: np.ndarray, expected: np.ndarray, rates: np.ndarray, fps: float,
-          log_likelihood: Callable[[int, np.ndarray], np.ndarray], config: TrackConfig,
-          rng: np.random.Generator) -> TrackResult:
-    """Track a video's 3D pose from its per-frame MoE proposals.
+def smoothing_runs(samples: np.ndarray, expected: np.ndarray, rates: np.ndarray, fps: float,
+                   log_likelihood: Callable[[int, np.ndarray], np.ndarray],
+                   config: TrackConfig, rng: np.random.Generator) -> list[TrackResult]:
+    """``config.restarts`` independent runs of the particle smoother over the video.
 
     Parameters
     ----------
@@ -258,6 +263,12 @@ def track(samples: np.ndarray, expected: np.ndarray, rates: np.ndarray, fps: flo
     fps : float
         The video's frame rate.
     log_likelihood : f(t, Y (n, 47)) -> (n,)
+
+    Returns
+    -------
+    One :class:`TrackResult` per run: its per-frame belief means (or MAP particles).
+    Particle smoothing depends on its random draws; :func:`combine_runs` makes one
+    track of them.
     """
     ref = continuous_reference(expected)
     S = align_to(samples, ref)
@@ -265,7 +276,7 @@ def track(samples: np.ndarray, expected: np.ndarray, rates: np.ndarray, fps: flo
     bw = std * config.proposal_bandwidth
     proposals = [nbp.Proposal(S[t], np.zeros(S.shape[1]), bw) for t in range(len(S))]
     temporal = TemporalGaussian(std, config.outlier_weight, config.outlier_scale)
-    best = None
+    runs = []
     for k in range(max(config.restarts, 1)):
         # restart k has its own stream; restart 0 uses the caller's generator
         g = rng if k == 0 else np.random.default_rng([config.seed, k])
@@ -275,10 +286,56 @@ def track(samples: np.ndarray, expected: np.ndarray, rates: np.ndarray, fps: flo
         else:
             pose = np.stack([belief_mean(b) for b in res.beliefs])
         ll = np.array([log_likelihood(t, pose[t][None])[0] for t in range(len(pose))])
-        # particle smoothing depends on its random draws; keep the run whose poses
-        # explain the images best (sum_t log phi(I_t | Y_t))
-        if best is None or ll.sum() > best.log_likelihood.sum():
-            best = TrackResult(pose=pose, particles=np.stack([b.x for b in res.beliefs]),
-                               weights=np.stack([b.weights for b in res.beliefs]),
-                               log_likelihood=ll)
-    return best
+        runs.append(TrackResult(pose=pose, particles=np.stack([b.x for b in res.beliefs]),
+                                weights=np.stack([b.weights for b in res.beliefs]),
+                                log_likelihood=ll))
+    return runs
+
+
+def combine_runs(poses: np.ndarray, log_likelihood: np.ndarray,
+                 motion_sigma_m: float) -> np.ndarray:
+    """The most probable track through several runs' poses (Viterbi).
+
+    At every frame one of the K runs' poses is taken; the path maximises
+
+        sum_t log phi(I_t | Y_t) - sum_t ||M(Y_t) - M(Y_t-1)||^2 / (2 sigma^2)
+
+    with M the 15 markers (m): each frame's best-explained pose, as long as the
+    chain does not jump. Runs of a particle smoother go wrong in different frames
+    (each belief collapses onto few particles), so a path through all of them is
+    better than the best single run.
+
+    Parameters
+    ----------
+    poses : ndarray of shape (T, K, 47)
+    log_likelihood : ndarray of shape (T, K)
+    motion_sigma_m : float
+        Typical motion of a marker between consecutive frames (m).
+
+    Returns
+    -------
+    ndarray of shape (T,): the chosen run per frame.
+    """
+    T, K = log_likelihood.shape
+    M = forward_kinematics(poses.reshape(T * K, -1)).markers.reshape(T, K, -1)
+    acc = log_likelihood[0].astype(float).copy()
+    back = np.zeros((T, K), int)
+    for t in range(1, T):
+        jump = np.sum((M[t - 1][:, None] - M[t][None]) ** 2, axis=-1) / (2 * motion_sigma_m ** 2)
+        cand = acc[:, None] - jump                                         # (K from, K to)
+        back[t] = np.argmax(cand, axis=0)
+        acc = cand[back[t], np.arange(K)] + log_likelihood[t]
+    path = np.zeros(T, int)
+    path[-1] = int(np.argmax(acc))
+    for t in range(T - 1, 0, -1):
+        path[t - 1] = back[t, path[t]]
+    return path
+
+
+def pick_path(runs: list[TrackResult], path: np.ndarray) -> TrackResult:
+    """The track that takes run ``path[t]`` at frame t."""
+    T = np.arange(len(path))
+    return TrackResult(pose=np.stack([r.pose for r in runs], 1)[T, path],
+                       particles=np.stack([r.particles for r in runs], 1)[T, path],
+                       weights=np.stack([r.weights for r in runs], 1)[T, path],
+                       log_likelihood=np.stack([r.log_likelihood for r in runs], 1)[T, path])

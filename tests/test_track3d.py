@@ -229,3 +229,29 @@ def test_a_depth_shifted_pose_comes_back_by_the_image_or_the_stance(rendered):
     free = depth_error(3.0)
     assert held > 0.15 and grounded < 0.6 * held, (held, grounded)
     assert free < 0.03, free
+
+
+def test_combining_runs_is_the_best_path_by_brute_force():
+    import itertools
+    from stages.body.skeleton import forward_kinematics
+    clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
+    rng = np.random.default_rng(3)
+    T, K, sigma = 5, 3, 0.05
+    poses = np.repeat(clip.Y[:T, None], K, axis=1).copy()
+    poses[..., :3] += rng.normal(0, 0.05, (T, K, 3))        # the runs disagree a little
+    ll = rng.normal(0, 10.0, (T, K))                      # comparable with the jumps
+    M = forward_kinematics(poses.reshape(T * K, -1)).markers.reshape(T, K, -1)
+
+    def objective(path):
+        jumps = sum(np.sum((M[t - 1, path[t - 1]] - M[t, path[t]]) ** 2)
+                    for t in range(1, T))
+        return sum(ll[t, path[t]] for t in range(T)) - jumps / (2 * sigma ** 2)
+
+    best = max(itertools.product(range(K), repeat=T), key=objective)
+    path = track3d.combine_runs(poses, ll, sigma)
+    assert tuple(path) == best
+    picked = track3d.pick_path([track3d.TrackResult(poses[:, k], poses[:, k, None],
+                                                    np.ones((T, 1)), ll[:, k])
+                                for k in range(K)], path)
+    np.testing.assert_array_equal(picked.pose, poses[np.arange(T), path])
+    np.testing.assert_array_equal(picked.log_likelihood, ll[np.arange(T), path])
