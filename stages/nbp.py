@@ -31,6 +31,30 @@ def logsumexp(a: np.ndarray, axis=None, keepdims: bool = False) -> np.ndarray:
     return out if keepdims else np.squeeze(out, axis=axis) if axis is not None else out.item()
 
 
+def viterbi(log_unary: np.ndarray, log_pairwise: np.ndarray) -> np.ndarray:
+    """Exact max-product on a chain of discrete nodes: the path (T,) maximising
+
+        sum_t log_unary[t, x_t] + sum_t log_pairwise[t, x_t, x_t+1]
+
+    Parameters
+    ----------
+    log_unary : ndarray of shape (T, K)
+    log_pairwise : ndarray of shape (T - 1, K, K), [t, from, to]
+    """
+    T, K = log_unary.shape
+    acc = log_unary[0].astype(float).copy()
+    back = np.zeros((T, K), int)
+    for t in range(1, T):
+        cand = acc[:, None] + log_pairwise[t - 1]
+        back[t] = np.argmax(cand, axis=0)
+        acc = cand[back[t], np.arange(K)] + log_unary[t]
+    path = np.zeros(T, int)
+    path[-1] = int(np.argmax(acc))
+    for t in range(T - 1, 0, -1):
+        path[t - 1] = back[t, path[t]]
+    return path
+
+
 class Conditional(Protocol):
     """A directed edge potential psi(X_to | X_from)."""
 

@@ -227,7 +227,6 @@ def choose_views(views: np.ndarray, scores: np.ndarray, switch_cost: float,
     -------
     ndarray of shape (T,): the chosen candidate index per frame.
     """
-    T, k = views.shape
     d = np.abs(views[:-1, :, None] - views[1:, None, :]) % N_VIEWS
     d = np.minimum(d, N_VIEWS - d)                                     # (T-1, k, k)
     trans = switch_cost * d.astype(float)
@@ -235,14 +234,4 @@ def choose_views(views: np.ndarray, scores: np.ndarray, switch_cost: float,
         c = maps[..., :2]                                              # (T, k, 10, 2)
         move = np.sum((c[:-1, :, None] - c[1:, None, :]) ** 2, axis=(-1, -2))
         trans = trans + move / (2 * motion_px ** 2)
-    acc = scores[0].astype(float).copy()
-    back = np.zeros((T, k), int)
-    for t in range(1, T):
-        cand = acc[:, None] - trans[t - 1]
-        back[t] = np.argmax(cand, axis=0)
-        acc = cand[back[t], np.arange(k)] + scores[t]
-    path = np.zeros(T, int)
-    path[-1] = int(np.argmax(acc))
-    for t in range(T - 1, 0, -1):
-        path[t - 1] = back[t, path[t]]
-    return path
+    return nbp.viterbi(scores, -trans)

@@ -318,18 +318,8 @@ def combine_runs(poses: np.ndarray, log_likelihood: np.ndarray,
     """
     T, K = log_likelihood.shape
     M = forward_kinematics(poses.reshape(T * K, -1)).markers.reshape(T, K, -1)
-    acc = log_likelihood[0].astype(float).copy()
-    back = np.zeros((T, K), int)
-    for t in range(1, T):
-        jump = np.sum((M[t - 1][:, None] - M[t][None]) ** 2, axis=-1) / (2 * motion_sigma_m ** 2)
-        cand = acc[:, None] - jump                                         # (K from, K to)
-        back[t] = np.argmax(cand, axis=0)
-        acc = cand[back[t], np.arange(K)] + log_likelihood[t]
-    path = np.zeros(T, int)
-    path[-1] = int(np.argmax(acc))
-    for t in range(T - 1, 0, -1):
-        path[t - 1] = back[t, path[t]]
-    return path
+    jump = np.sum((M[:-1, :, None] - M[1:, None]) ** 2, axis=-1)      # (T-1, K from, K to)
+    return nbp.viterbi(log_likelihood, -jump / (2 * motion_sigma_m ** 2))
 
 
 def pick_path(runs: list[TrackResult], path: np.ndarray) -> TrackResult:
