@@ -2,9 +2,10 @@
 ``RUN/track.h5``.
 
 The per-frame image features (silhouette and edge distance maps) are computed in
-parallel; the chain smoother then runs over the batch. The artifact is written
-atomically and reused when its config and inputs are unchanged; a killed run leaves
-no ``track.h5`` and simply runs again.
+parallel, then the runs of the chain smoother over the batch (one per worker), then
+the fit of every run's poses to their frames. The artifact is written atomically and
+reused when its config and inputs are unchanged; a killed run leaves no ``track.h5``
+and simply runs again.
 """
 from __future__ import annotations
 
@@ -95,6 +96,39 @@ def refine_poses(poses: np.ndarray, camera, feats: list, chamfer_config, config,
     return track3d.normalise_pose(np.concatenate(list(results)))
 
 
+@dataclass
+class FrameLikelihood:
+    """log phi(I_t | Y) + the stance prior, frame by frame (picklable for the workers)."""
+
+    camera: object
+    feats: list
+    chamfer_config: chamfer.ChamferConfig
+    stance: track3d.Stance | None
+    person: np.ndarray
+
+    def __call__(self, t: int, Y: np.ndarray) -> np.ndarray:
+        if not self.person[t]:   # no person in the image: the temporal model bridges it
+            return np.zeros(len(Y))
+        ll = chamfer.log_likelihood(Y, self.camera, self.feats[t], self.chamfer_config)
+        if self.stance is not None:
+            ll = ll + track3d.stance_log_prior(Y, self.stance)
+        return ll
+
+
+@dataclass
+class SmoothTask:
+    """One run of the particle smoother (runs in a worker)."""
+
+    proposals: list
+    temporal: track3d.TemporalGaussian
+    loglik: FrameLikelihood
+    config: track3d.TrackConfig
+
+    def __call__(self, k: int) -> track3d.TrackResult:
+        return track3d.smoothing_run(k, self.proposals, self.temporal, self.loglik,
+                                     self.config)
+
+
 def read_person(run_dir: Path, n_frames: int) -> np.ndarray:
     """nbp2d.h5's per-frame ``person`` mask (all True when absent)."""
     with h5py.File(Path(run_dir) / "nbp2d.h5", "r") as f:
@@ -141,17 +175,12 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
                                 config.balance_m)
 
     person = read_person(run_dir, len(expected))
-
-    def loglik(t: int, Y: np.ndarray) -> np.ndarray:
-        if not person[t]:       # no person in the image: the temporal model bridges it
-            return np.zeros(len(Y))
-        ll = chamfer.log_likelihood(Y, camera, feats[t], chamfer_config)
-        if stance is not None:
-            ll = ll + track3d.stance_log_prior(Y, stance)
-        return ll
-
-    runs = track3d.smoothing_runs(samples, expected, rates, fps, loglik, config,
-                                  np.random.default_rng(config.seed))
+    loglik = FrameLikelihood(camera, feats, chamfer_config, stance, person)
+    proposals, temporal = track3d.chain_potentials(samples, expected, rates, fps, config)
+    n_runs = max(config.restarts, 1)
+    runs = list(map_tasks(SmoothTask(proposals, temporal, loglik, config),
+                          [(k,) for k in range(n_runs)], jobs, progress, "track: smoothing",
+                          [len(expected)] * n_runs))
     smoothed = np.stack([r.pose for r in runs], 1)                     # (T, K, 47)
     if config.refine_iter > 0:
         T, K = smoothed.shape[:2]

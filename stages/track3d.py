@@ -247,10 +247,10 @@ class TrackResult:
     log_likelihood: np.ndarray
 
 
-def smoothing_runs(samples: np.ndarray, expected: np.ndarray, rates: np.ndarray, fps: float,
-                   log_likelihood: Callable[[int, np.ndarray], np.ndarray],
-                   config: TrackConfig, rng: np.random.Generator) -> list[TrackResult]:
-    """``config.restarts`` independent runs of the particle smoother over the video.
+def chain_potentials(samples: np.ndarray, expected: np.ndarray, rates: np.ndarray,
+                     fps: float, config: TrackConfig
+                     ) -> tuple[list[nbp.Proposal], TemporalGaussian]:
+    """The chain's proposal distributions and temporal potential.
 
     Parameters
     ----------
@@ -262,34 +262,39 @@ def smoothing_runs(samples: np.ndarray, expected: np.ndarray, rates: np.ndarray,
         :func:`temporal_rates` of the train clips.
     fps : float
         The video's frame rate.
+    """
+    S = align_to(samples, continuous_reference(expected))
+    std = temporal_std(rates, fps, config)
+    bw = std * config.proposal_bandwidth
+    proposals = [nbp.Proposal(S[t], np.zeros(S.shape[1]), bw) for t in range(len(S))]
+    return proposals, TemporalGaussian(std, config.outlier_weight, config.outlier_scale)
+
+
+def smoothing_run(k: int, proposals: Sequence[nbp.Proposal], temporal: TemporalGaussian,
+                  log_likelihood: Callable[[int, np.ndarray], np.ndarray],
+                  config: TrackConfig) -> TrackResult:
+    """Run k of the particle smoother over the video, with its own random stream.
+
+    Particle smoothing depends on its random draws; ``config.restarts`` runs are made
+    and :func:`combine_runs` makes one track of them.
+
+    Parameters
+    ----------
     log_likelihood : f(t, Y (n, 47)) -> (n,)
 
     Returns
     -------
-    One :class:`TrackResult` per run: its per-frame belief means (or MAP particles).
-    Particle smoothing depends on its random draws; :func:`combine_runs` makes one
-    track of them.
+    :class:`TrackResult` with the per-frame belief means (or MAP particles).
     """
-    ref = continuous_reference(expected)
-    S = align_to(samples, ref)
-    std = temporal_std(rates, fps, config)
-    bw = std * config.proposal_bandwidth
-    proposals = [nbp.Proposal(S[t], np.zeros(S.shape[1]), bw) for t in range(len(S))]
-    temporal = TemporalGaussian(std, config.outlier_weight, config.outlier_scale)
-    runs = []
-    for k in range(max(config.restarts, 1)):
-        # restart k has its own stream; restart 0 uses the caller's generator
-        g = rng if k == 0 else np.random.default_rng([config.seed, k])
-        res = smooth_chain(proposals, log_likelihood, temporal, config.n_particles, g)
-        if config.estimate == "map":
-            pose = np.stack([normalise_pose(b.best()) for b in res.beliefs])
-        else:
-            pose = np.stack([belief_mean(b) for b in res.beliefs])
-        ll = np.array([log_likelihood(t, pose[t][None])[0] for t in range(len(pose))])
-        runs.append(TrackResult(pose=pose, particles=np.stack([b.x for b in res.beliefs]),
-                                weights=np.stack([b.weights for b in res.beliefs]),
-                                log_likelihood=ll))
-    return runs
+    rng = np.random.default_rng(config.seed if k == 0 else [config.seed, k])
+    res = smooth_chain(proposals, log_likelihood, temporal, config.n_particles, rng)
+    if config.estimate == "map":
+        pose = np.stack([normalise_pose(b.best()) for b in res.beliefs])
+    else:
+        pose = np.stack([belief_mean(b) for b in res.beliefs])
+    ll = np.array([log_likelihood(t, pose[t][None])[0] for t in range(len(pose))])
+    return TrackResult(pose=pose, particles=np.stack([b.x for b in res.beliefs]),
+                       weights=np.stack([b.weights for b in res.beliefs]), log_likelihood=ll)
 
 
 def combine_runs(poses: np.ndarray, log_likelihood: np.ndarray,
