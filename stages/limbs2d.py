@@ -136,19 +136,20 @@ class LimbConditional:
 
         One (n m, 5) x (5, 5) product per mixture component: z = L_c^-1 (r - mu_c),
         log N = log w_c - log|L_c| - 5/2 log 2 pi - |z|^2 / 2, then log-sum-exp over c.
+        In float32, the components along the first axis (contiguous rows).
         """
         r = relative_state(x_from[:, None], x_to[None]).astype(np.float32)   # (n, m, 5)
         n, m = r.shape[:2]
         r = r.reshape(n * m, REL_DIM)
         means = self.means.astype(np.float32)
-        q = np.empty((n * m, len(self.weights)), np.float32)
+        q = np.empty((len(self.weights), n * m), np.float32)
         for c in range(len(self.weights)):
             d = r - means[c]
-            d[:, 2] = wrap_angle(d[:, 2])
+            d[:, 2] = wrap_angle(r[:, 2] - means[c, 2])
             z = d @ self._prec_chol_t[c]
-            q[:, c] = np.float32(self._log_norm[c]) - 0.5 * np.einsum("ij,ij->i", z, z)
-        top = q.max(axis=1)
-        lp = top + np.log(np.exp(q - top[:, None]).sum(axis=1))
+            q[c] = np.float32(self._log_norm[c]) - 0.5 * np.einsum("ij,ij->i", z, z)
+        top = q.max(axis=0)
+        lp = top + np.log(np.exp(q - top).sum(axis=0))
         return lp.reshape(n, m).astype(np.float64) + log_jacobian(x_from[:, None], x_to[None])
 
     def sample(self, x_from: np.ndarray, rng: np.random.Generator) -> np.ndarray:
