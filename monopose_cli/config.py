@@ -205,6 +205,7 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (0 <= cfg.track.outlier_weight < 1, "track.outlier_weight", "must be within 0..1"),
         (cfg.track.outlier_scale >= 1, "track.outlier_scale", "must be >= 1"),
         (cfg.track.refine_sigma_px > 0, "track.refine_sigma_px", "must be > 0"),
+        (cfg.track.refine_root_m > 0, "track.refine_root_m", "must be > 0"),
         (cfg.chamfer.truncate_px > 0, "chamfer.truncate_px", "must be > 0"),
         (cfg.chamfer.sigma_px > 0, "chamfer.sigma_px", "must be > 0"),
         (0 < cfg.chamfer.fg_threshold < 1, "chamfer.fg_threshold", "must be within 0..1"),
