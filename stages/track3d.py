@@ -48,7 +48,7 @@ class TrackConfig:
     # height within ground_sigma_m, the pelvis over the ankles' midpoint within balance_m
     ground_sigma_m: float = 0.02    # (0: off)
     balance_m: float = 0.15         # (0: off; train clips: rms 0.07 walking, 0.14 dancing)
-    restarts: int = 4               # independent runs, combined by combine_runs
+    restarts: int = 8               # independent runs, combined by combine_runs
     motion_m_per_s: float = 3.0     # a marker's typical speed, for combine_runs (sigma = / fps)
     outlier_weight: float = 0.0     # weight of psi^T's broad component (0: the paper's)
     outlier_scale: float = 10.0     # its standard deviations, in units of Sigma_T's
