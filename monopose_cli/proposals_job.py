@@ -24,12 +24,11 @@ import numpy as np
 
 from stages.body.camera import Camera, load_camera
 from stages.body.skeleton import N_PARTS, PART_NAMES
-from stages.body.state2d import endpoints_from_states
+from stages.body.state2d import endpoints_from_states, part_corners_of
 from stages.errors import InputError
 from stages.features import compute_features, estimate_background
 from stages.proposals import (ColourModel, ProposalConfig, fit_colour_model,
                               proposals_from_features)
-from stages.union2d import part_corners_of
 
 from . import artifacts
 from .runner import run_per_frame
@@ -335,11 +334,6 @@ PART_COLOURS = ((255, 255, 255), (0, 255, 255), (255, 80, 0), (255, 180, 0), (0,
                 (0, 140, 255), (0, 255, 0), (150, 255, 0), (255, 0, 255), (160, 0, 255))
 
 
-def trapezoid(X: np.ndarray, part: int) -> np.ndarray:
-    """Corners (4, 2) of the projected trapezoid of a part state X (5,)."""
-    return part_corners_of(np.asarray(X, float), part)
-
-
 def draw_proposals(frame: np.ndarray, states: np.ndarray, top: int = 3,
                    truth: np.ndarray | None = None) -> np.ndarray:
     """The frame with the ``top`` proposals of each part drawn (colour per part, the
@@ -347,11 +341,11 @@ def draw_proposals(frame: np.ndarray, states: np.ndarray, top: int = 3,
     img = frame.copy()
     if truth is not None:
         for p in range(N_PARTS):
-            cv2.polylines(img, [trapezoid(truth[p], p).round().astype(np.int32)], True,
+            cv2.polylines(img, [part_corners_of(truth[p], p).round().astype(np.int32)], True,
                           (128, 128, 128), 1, cv2.LINE_AA)
     for k in reversed(range(top)):
         for p in range(N_PARTS):
-            cv2.polylines(img, [trapezoid(states[p, k], p).round().astype(np.int32)], True,
+            cv2.polylines(img, [part_corners_of(states[p, k], p).round().astype(np.int32)], True,
                           PART_COLOURS[p], 2 if k == 0 else 1, cv2.LINE_AA)
     return img
 

@@ -13,6 +13,7 @@ import dataclasses
 import json
 import sys
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import h5py
@@ -71,17 +72,14 @@ class RefineTask:
     stance: track3d.Stance | None = None
 
     def __call__(self, poses: np.ndarray, feats: list) -> np.ndarray:
+        prior = None if self.stance is None else partial(track3d.stance_residuals,
+                                                         stance=self.stance)
+        sigmas = fit2d.prior_sigmas(self.config.refine_root_m)
         return np.stack([fit2d.refine_to_image(Y[None], self.camera, f, self.chamfer_config,
                                                self.config.refine_sigma_px,
-                                               self.config.refine_iter,
-                                               fit2d.prior_sigmas(self.config.refine_root_m),
-                                               prior_residuals=self._prior())[0]
+                                               self.config.refine_iter, sigmas,
+                                               prior_residuals=prior)[0]
                          for Y, f in zip(poses, feats)])
-
-    def _prior(self):
-        if self.stance is None:
-            return None
-        return lambda Y: track3d.stance_residuals(Y, self.stance)
 
 
 def refine_poses(poses: np.ndarray, camera, feats: list, chamfer_config, config, jobs: int,
@@ -182,25 +180,24 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
                           [(k,) for k in range(n_runs)], jobs, progress, "track: smoothing",
                           [len(expected)] * n_runs))
     smoothed = np.stack([r.pose for r in runs], 1)                     # (T, K, 47)
+    poses = smoothed
     if config.refine_iter > 0:
         T, K = smoothed.shape[:2]
         flat = np.swapaxes(smoothed, 0, 1).reshape(K * T, -1)          # run by run
         refined = refine_poses(flat, camera, feats * K, chamfer_config, config, jobs,
-                               progress, stance).reshape(K, T, -1)
-        for r, Y in zip(runs, refined):
-            r.pose = np.where(person[:, None], Y, r.pose)
-            r.log_likelihood = np.array([loglik(t, r.pose[t][None])[0] for t in range(T)])
-    path = track3d.combine_runs(np.stack([r.pose for r in runs], 1),
-                                np.stack([r.log_likelihood for r in runs], 1),
-                                config.motion_m_per_s / fps)
+                               progress, stance).reshape(K, T, -1).swapaxes(0, 1)
+        poses = np.where(person[:, None, None], refined, smoothed)
+    ll = np.stack([loglik(t, poses[t]) for t in range(len(poses))])   # (T, K)
+    for k, r in enumerate(runs):
+        r.pose, r.log_likelihood = poses[:, k], ll[:, k]
+    path = track3d.combine_runs(poses, ll, config.motion_m_per_s / fps)
     res = track3d.pick_path(runs, path)
     write_track(out, res, cfg, inputs, fps, smoothed[np.arange(len(path)), path], path)
     return {"out": str(out), "frames": len(expected), "cached": False}
 
 
 def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
-                fps: float, smoothed: np.ndarray | None = None,
-                run: np.ndarray | None = None) -> None:
+                fps: float, smoothed: np.ndarray, run: np.ndarray) -> None:
     """The FORMATS.md tracking artifact, written atomically: ``pose`` and ``markers3d``
     are the reported (refined) poses, ``smoothed/pose`` the belief means before the
     image fit, ``smoothed/run`` which smoother run each frame took."""
@@ -216,8 +213,6 @@ def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
                          .astype(np.float32))
         f.create_dataset("weights", data=res.weights.astype(np.float32))
         f.create_dataset("log_likelihood", data=res.log_likelihood)
-        if smoothed is not None:
-            f.create_dataset("smoothed/pose", data=smoothed)
-        if run is not None:
-            f.create_dataset("smoothed/run", data=run.astype(np.int16))
+        f.create_dataset("smoothed/pose", data=smoothed)
+        f.create_dataset("smoothed/run", data=run.astype(np.int16))
         f.create_dataset("done", data=np.ones(len(res.pose), bool))

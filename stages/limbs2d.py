@@ -145,7 +145,7 @@ class LimbConditional:
         q = np.empty((len(self.weights), n * m), np.float32)
         for c in range(len(self.weights)):
             d = r - means[c]
-            d[:, 2] = wrap_angle(r[:, 2] - means[c, 2])
+            d[:, 2] = wrap_angle(d[:, 2])
             z = d @ self._prec_chol_t[c]
             q[c] = np.float32(self._log_norm[c]) - 0.5 * np.einsum("ij,ij->i", z, z)
         top = q.max(axis=0)

@@ -238,13 +238,14 @@ class TrackResult:
     pose : ndarray of shape (T, 47)      the reported pose per frame (world)
     particles : ndarray of shape (T, N, 47)
     weights : ndarray of shape (T, N)
-    log_likelihood : ndarray of shape (T,)   log phi of the reported pose
+    log_likelihood : ndarray of shape (T,) or None   log phi of the reported pose
+        (None until the caller has scored the final poses)
     """
 
     pose: np.ndarray
     particles: np.ndarray
     weights: np.ndarray
-    log_likelihood: np.ndarray
+    log_likelihood: np.ndarray | None = None
 
 
 def chain_potentials(samples: np.ndarray, expected: np.ndarray, rates: np.ndarray,
@@ -284,7 +285,8 @@ def smoothing_run(k: int, proposals: Sequence[nbp.Proposal], temporal: TemporalG
 
     Returns
     -------
-    :class:`TrackResult` with the per-frame belief means (or MAP particles).
+    :class:`TrackResult` with the per-frame belief means (or MAP particles), not yet
+    scored (the caller scores the poses it reports, after any fit to the images).
     """
     rng = np.random.default_rng(config.seed if k == 0 else [config.seed, k])
     res = smooth_chain(proposals, log_likelihood, temporal, config.n_particles, rng)
@@ -292,9 +294,8 @@ def smoothing_run(k: int, proposals: Sequence[nbp.Proposal], temporal: TemporalG
         pose = np.stack([normalise_pose(b.best()) for b in res.beliefs])
     else:
         pose = np.stack([belief_mean(b) for b in res.beliefs])
-    ll = np.array([log_likelihood(t, pose[t][None])[0] for t in range(len(pose))])
     return TrackResult(pose=pose, particles=np.stack([b.x for b in res.beliefs]),
-                       weights=np.stack([b.weights for b in res.beliefs]), log_likelihood=ll)
+                       weights=np.stack([b.weights for b in res.beliefs]))
 
 
 def combine_runs(poses: np.ndarray, log_likelihood: np.ndarray,

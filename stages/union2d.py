@@ -25,6 +25,7 @@ import cv2
 import numpy as np
 
 from .body.skeleton import N_PARTS, PART_LENGTHS, PART_RADII
+from .body.state2d import part_corners, part_corners_of
 from .features import LOG_RATIO_MIN, Features
 from .limbs2d import KINEMATIC_EDGES, LimbModel, log_jacobian, wrap_angle
 from .proposals import KAPPA, bilinear, inside_trapezoids, region_areas
@@ -34,22 +35,6 @@ from .proposals import KAPPA, bilinear, inside_trapezoids, region_areas
 STEPS = np.array([4.0, 4.0, 0.15, 0.05, 0.1])
 #: Spacing (px) of the points that stand for a part's pixels in the local search.
 DENSE_PX = 3.0
-
-
-def part_corners_of(x: np.ndarray, part: int) -> np.ndarray:
-    """Corners (4, 2) of the trapezoid of one part state x (5,)."""
-    a = np.array([np.cos(x[2]), np.sin(x[2])])
-    n = np.array([-a[1], a[0]])
-    h = 0.5 * x[3] * x[4] * PART_LENGTHS[part]
-    r0, r1 = x[3] * PART_RADII[part]
-    c = x[:2]
-    return np.array([c - h * a - r0 * n, c + h * a - r1 * n, c + h * a + r1 * n,
-                     c - h * a + r0 * n])
-
-
-def part_corners(X: np.ndarray) -> np.ndarray:
-    """Corners (10, 4, 2) of the trapezoids of a configuration X (10, 5)."""
-    return np.stack([part_corners_of(X[p], p) for p in range(N_PARTS)])
 
 
 def union_log_likelihood(features: Features, X: np.ndarray) -> float:
@@ -148,7 +133,9 @@ def _union_points(features: Features, X: np.ndarray) -> tuple:
     pts, free, area = [], [], []
     for p in range(N_PARTS):
         q, _, a = _inside_values(features, X[p:p + 1], p)
-        pts.append(q[0]), free.append(~_covered(mask, q[0])), area.append(np.full(len(q[0]), a[0]))
+        pts.append(q[0])
+        free.append(~_covered(mask, q[0]))
+        area.append(np.full(len(q[0]), a[0]))
         _paint(mask, X[p:p + 1], [p])
     return np.concatenate(pts), np.concatenate(free), np.concatenate(area)
 
@@ -200,13 +187,13 @@ def refine_configuration(model: LimbModel, view: int, X0: np.ndarray, features: 
         g = rng.standard_normal((n_moves, 3)) * np.array([step[0], step[1], step[3]])
         g[0] = 0.0
         c = X[0, :2]
-        k = np.exp(g[:, 2])
+        scale = np.exp(g[:, 2])
         Y = np.repeat(X[None], n_moves, 0)
-        Y[..., :2] = c + (Y[..., :2] - c) * k[:, None, None] + g[:, None, :2]
-        Y[..., 3] *= k[:, None]
+        Y[..., :2] = c + (Y[..., :2] - c) * scale[:, None, None] + g[:, None, :2]
+        Y[..., 3] *= scale[:, None]
         pts, free, area = _union_points(features, X)
-        moved = c + (pts[None] - c) * k[:, None, None] + g[:, None, :2]     # (n, Q, 2)
-        union = (_lookup(features, moved) * (free * area)).sum(1) * k ** 2 / KAPPA
+        moved = c + (pts[None] - c) * scale[:, None, None] + g[:, None, :2]  # (n, Q, 2)
+        union = (_lookup(features, moved) * (free * area)).sum(1) * scale ** 2 / KAPPA
         tot = weight * union + sum(log_jacobian(Y[:, a], Y[:, b]) for a, b in KINEMATIC_EDGES)
         X = Y[int(np.argmax(tot))]
     X[:, 2] = wrap_angle(X[:, 2])

@@ -7,7 +7,7 @@ import pytest
 from stages import limbs2d, union2d
 from stages.body.camera import orbit_camera
 from stages.body.skeleton import MARKER_INDEX
-from stages.body.state2d import markers2d_from_states, states_from_pose
+from stages.body.state2d import markers2d_from_states, part_corners, states_from_pose
 from stages.features import features_from_fg
 from stages.lift3d import ViewSampling
 from stages.mocap import clip_path, read_clip
@@ -19,7 +19,7 @@ H, W = 240, 320
 def silhouette(X: np.ndarray) -> np.ndarray:
     """A binary foreground map (H, W) of the union of a configuration's trapezoids."""
     fg = np.zeros((H, W), np.float32)
-    for poly in union2d.part_corners(X):
+    for poly in part_corners(X):
         cv2.fillConvexPoly(fg, np.round(poly).astype(np.int32), 1.0)
     return fg
 
@@ -29,7 +29,7 @@ def brute_force_union(features, X: np.ndarray) -> float:
     ys, xs = np.mgrid[0:H, 0:W]
     pts = np.stack([xs.ravel(), ys.ravel()], -1).astype(np.float32)
     inside = np.zeros(len(pts), bool)
-    for poly in union2d.part_corners(X):
+    for poly in part_corners(X):
         c = poly.astype(np.float32).reshape(-1, 1, 2)
         inside |= np.array([cv2.pointPolygonTest(c, tuple(map(float, p)), False) >= 0
                             for p in pts])

@@ -17,7 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from .camera import Camera
-from .skeleton import PART_LENGTHS, forward_kinematics, part_endpoints
+from .skeleton import N_PARTS, PART_LENGTHS, PART_RADII, forward_kinematics, part_endpoints
 
 STATE_DIM = 5
 U, V, PHI, SCALE, FORESHORTENING = range(5)
@@ -90,3 +90,19 @@ def markers2d_from_states(X: np.ndarray) -> np.ndarray:
     k = HEAD_CENTRE[1] / HEAD_TOP[1]
     out[..., MARKER_INDEX["head"], :] = e[..., 1, 0, :] + k * (e[..., 1, 1, :] - e[..., 1, 0, :])
     return out
+
+
+def part_corners_of(x: np.ndarray, part: int) -> np.ndarray:
+    """Corners (4, 2) of the trapezoid of one part state x (5,)."""
+    a = np.array([np.cos(x[2]), np.sin(x[2])])
+    n = np.array([-a[1], a[0]])
+    h = 0.5 * x[3] * x[4] * PART_LENGTHS[part]
+    r0, r1 = x[3] * PART_RADII[part]
+    c = x[:2]
+    return np.array([c - h * a - r0 * n, c + h * a - r1 * n, c + h * a + r1 * n,
+                     c - h * a + r0 * n])
+
+
+def part_corners(X: np.ndarray) -> np.ndarray:
+    """Corners (10, 4, 2) of the trapezoids of a configuration X (10, 5)."""
+    return np.stack([part_corners_of(X[p], p) for p in range(N_PARTS)])
