@@ -69,6 +69,7 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
     video, camera, background, info = read_run_inputs(run_dir)
     states, scores, prop_hash = read_proposals(run_dir)
     check_frame_count(run_dir / "proposals.h5", len(states), info)
+    check_figure_frames(figures or [], len(states))
     model, model_cfg = artifacts.load_limb_model(model_path)
     k, n = 2 * config.views, config.n_particles     # each view and its mirror
     cfg = {"nbp2d": dataclasses.asdict(config), "model_action": model_cfg.get("action")}
@@ -149,15 +150,20 @@ def draw_axes(img: np.ndarray, X: np.ndarray, thickness: int = 1) -> None:
                          PART_COLOURS[p], thickness, cv2.LINE_AA)
 
 
+def check_figure_frames(frames: list[int], n_frames: int) -> None:
+    """Refuse --figures frames outside the video (before any work is done)."""
+    bad = [t for t in frames if not 0 <= t < n_frames]
+    if bad:
+        raise InputError(f"--figures: frame {bad[0]} is outside 0..{n_frames - 1}")
+
+
 def write_figures(run_dir: Path, video: Path, proposals: np.ndarray, chosen: dict,
                   frames: list[int]) -> list[Path]:
     """Fig. 2 for chosen frames: proposals | 100 belief samples per part | MAP."""
     paths = []
+    check_figure_frames(frames, len(proposals))
     if not frames:
         return paths
-    bad = [t for t in frames if not 0 <= t < len(proposals)]
-    if bad:
-        raise InputError(f"--figures: frame {bad[0]} is outside 0..{len(proposals) - 1}")
     for t, img in zip(frames, read_frames(video, frames)):
         panels = [img.copy(), img.copy(), img.copy()]
         draw_axes(panels[0], proposals[t][:, :10].transpose(1, 0, 2).astype(float))

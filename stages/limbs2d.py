@@ -80,6 +80,18 @@ def view_indices(poses: np.ndarray, camera_centres: np.ndarray) -> np.ndarray:
     return np.round((psi - alpha) / (2 * np.pi / N_VIEWS)).astype(int) % N_VIEWS
 
 
+def mirror_view(view: int | np.ndarray) -> int | np.ndarray:
+    """The view of a configuration's mirror interpretation.
+
+    Reflecting the body through the plane perpendicular to the line of sight (its
+    depth) leaves its image unchanged but exchanges left and right: the 2D pose seen
+    in view V, with left and right parts swapped, is also the image of a body seen in
+    the view whose azimuth is 180° - V's (facing the camera <-> back to it; a side
+    view is its own mirror).
+    """
+    return (N_VIEWS // 2 - view) % N_VIEWS
+
+
 @dataclass
 class LimbModel:
     """The learned 2D loose-limbed model.

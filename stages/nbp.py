@@ -55,6 +55,53 @@ def viterbi(log_unary: np.ndarray, log_pairwise: np.ndarray) -> np.ndarray:
     return path
 
 
+def tree_max_product(edges: Sequence[tuple[int, int]], log_unary: Sequence[np.ndarray],
+                     log_pairwise: Callable[[int, int], np.ndarray]) -> tuple[np.ndarray, float]:
+    """Exact max-product on a tree of discrete nodes (Viterbi on a tree): the
+    assignment x maximising
+
+        sum_i log_unary[i][x_i] + sum_(p, c) log_pairwise(p, c)[x_p, x_c]
+
+    Messages go from the leaves to the root, mu_c(x_p) = max_x_c [log psi_pc(x_p, x_c)
+    + log phi_c(x_c) + sum_(children k of c) mu_k(x_c)]; the maximisers are then read
+    back from the root down.
+
+    Parameters
+    ----------
+    edges : (parent, child) pairs of a tree over nodes 0..P-1, its root the one node
+        that is nobody's child
+    log_unary : P arrays, node i's of shape (n_i,)
+    log_pairwise : f(parent, child) -> ndarray of shape (n_parent, n_child)
+
+    Returns
+    -------
+    idx : ndarray of shape (P,), the chosen candidate per node;  score : float, its value
+    """
+    P = len(log_unary)
+    parent = {c: p for p, c in edges}
+    children = {i: [c for p, c in edges if p == i] for i in range(P)}
+    roots = [i for i in range(P) if i not in parent]
+    order, stack = [], roots[:1]           # depth-first: parents before children
+    while stack:
+        i = stack.pop()
+        order.append(i)
+        stack.extend(children[i])
+    if len(roots) != 1 or len(order) != P or len(parent) != len(edges):
+        raise ValueError("edges must form one tree over all nodes")
+    total = [np.asarray(u, float).copy() for u in log_unary]   # phi_i + incoming mu
+    best_child = {}
+    for c in reversed(order[1:]):          # children before parents
+        p = parent[c]
+        cand = np.asarray(log_pairwise(p, c), float) + total[c][None]   # (n_p, n_c)
+        best_child[c] = np.argmax(cand, axis=1)
+        total[p] = total[p] + cand[np.arange(len(cand)), best_child[c]]
+    idx = np.zeros(P, int)
+    idx[roots[0]] = int(np.argmax(total[roots[0]]))
+    for c in order[1:]:
+        idx[c] = best_child[c][idx[parent[c]]]
+    return idx, float(total[roots[0]][idx[roots[0]]])
+
+
 class Conditional(Protocol):
     """A directed edge potential psi(X_to | X_from)."""
 

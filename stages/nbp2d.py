@@ -10,6 +10,9 @@ with a state drawn from the current belief of each part that can occlude it
 about part i. The view posterior p(V | I) ∝ p(V) exp(score_V), with score_V the
 log joint probability of the view's most likely configuration.
 
+The most likely pose of a solved view is not each belief's best particle on its own
+(those need not fit together) but the joint MAP over the parts' belief particles and
+bottom-up proposals: exact max-product on the kinematic tree (:func:`joint_map`).
 Each solved view and its mirror interpretation are then polished and rescored with
 the whole-body silhouette likelihood of :mod:`stages.union2d` (every pixel counted
 once, however many parts cover it): the per-part likelihoods let two parts claim the
@@ -26,7 +29,7 @@ from scipy.special import logsumexp
 from . import nbp, union2d
 from .body.skeleton import N_PARTS, PART_MIRROR
 from .body.state2d import markers2d_from_states
-from .limbs2d import KINEMATIC_EDGES, N_VIEWS, LimbModel, wrap_angle
+from .limbs2d import KINEMATIC_EDGES, N_VIEWS, LimbModel, mirror_view, wrap_angle
 from .proposals import part_log_likelihood
 
 
@@ -47,6 +50,8 @@ class Nbp2dConfig:
     union_weight: float = 2.0      # > 0: candidates scored by union2d's whole-body
                                    # silhouette likelihood (this weight) + conditionals
     refine_sweeps: int = 12        # and first climbed by union2d.refine_configuration
+    joint_map: bool = True         # candidates: the joint MAP over belief particles and
+                                   # proposals (else each belief's best particle)
     seed: int = 0
 
 
@@ -139,6 +144,46 @@ def _solve_view(features, proposals, model, view, colour_model, n_particles, n_i
     return res, X, joint_score(model, view, X, loglik)
 
 
+def joint_map(model: LimbModel, view: int, candidates: list, log_phi: list
+              ) -> tuple[np.ndarray, float]:
+    """The most likely whole configuration among discrete candidate states of the parts.
+
+    Exact max-product on the kinematic tree (:func:`stages.nbp.tree_max_product`) of
+
+        sum_i log phi(I | X_i) + sum_(i,j) log psi^K_ij(X_j | X_i, V)
+
+    over X_i in ``candidates[i]``. Unlike the most likely particle of each belief on
+    its own, the parts chosen this way agree with each other under the conditionals.
+
+    Parameters
+    ----------
+    candidates : 10 arrays, part i's of shape (n_i, 5)
+    log_phi : 10 arrays, part i's of shape (n_i,): log phi(I | X_i) at its candidates
+
+    Returns
+    -------
+    X : ndarray of shape (10, 5);  score : float, the maximised sum
+    """
+    idx, score = nbp.tree_max_product(
+        KINEMATIC_EDGES, log_phi,
+        lambda a, b: model.conditional(view, a, b).log_density(candidates[a], candidates[b]))
+    return np.stack([candidates[p][i] for p, i in enumerate(idx)]), score
+
+
+def _map_candidates(res: nbp.PampasResult, proposals: list, loglik) -> tuple[list, list]:
+    """Per part: its belief particles and its bottom-up proposals, with their log phi
+    (without occlusion: the parts in front are not yet chosen)."""
+    cand, log_phi = [], []
+    for p, (b, q) in enumerate(zip(res.beliefs, proposals)):
+        X = np.vstack([b.x, q.states]).astype(float)
+        X[:, 2] = wrap_angle(X[:, 2])
+        X[:, 3] = np.maximum(X[:, 3], 1e-3)
+        X[:, 4] = np.clip(X[:, 4], 0.0, 1.2)
+        cand.append(X)
+        log_phi.append(loglik(p, X, None))
+    return cand, log_phi
+
+
 def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbModel,
                 config: Nbp2dConfig, rng: np.random.Generator,
                 colour_model=None) -> FrameResult:
@@ -168,18 +213,28 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
         w = np.stack([np.exp(b.log_w[:n] - logsumexp(b.log_w[:n])) for b in res.beliefs])
         return st, w
 
-    # every solved view and its mirror interpretation: the same 2D configuration with
-    # left and right parts exchanged, seen from the mirrored view (silhouettes alone
-    # hardly tell them apart; the video's continuity will choose, see choose_views)
+    # every solved view and its mirror interpretation: the same part candidates with
+    # left and right exchanged, seen from the mirrored view (silhouettes alone hardly
+    # tell them apart; the video's continuity will choose, see choose_views); each
+    # one's configuration is the joint MAP over its parts' candidates
     cands = []
+    mirror = list(PART_MIRROR)
     for v, (res, X, score) in full.items():
         st, w = top(res)
+        vm = mirror_view(v)
+        if config.joint_map:
+            loglik = _likelihood(features, model, v, colour_model, rng, ep)
+            cand, log_phi = _map_candidates(res, proposals, loglik)
+            X = joint_map(model, v, cand, log_phi)[0]
+            Xm = joint_map(model, vm, [cand[p] for p in mirror], [log_phi[p] for p in mirror])[0]
+            if config.union_weight <= 0:
+                score = joint_score(model, v, X, loglik)
+        else:
+            Xm = X[mirror]
         cands.append((v, score, st, w, X))
-        vm = (N_VIEWS - v) % N_VIEWS
-        Xm = X[list(PART_MIRROR)]
         score_m = None if config.union_weight > 0 else joint_score(   # else rescored below
             model, vm, Xm, _likelihood(features, model, vm, colour_model, rng, ep))
-        cands.append((vm, score_m, st[list(PART_MIRROR)], w[list(PART_MIRROR)], Xm))
+        cands.append((vm, score_m, st[mirror], w[mirror], Xm))
     if config.union_weight > 0:
         cands = [rescore(c, features, model, config, rng) for c in cands]
     cands.sort(key=lambda c: -c[1])

@@ -201,6 +201,8 @@ CASES = [
      "{o}/mocap.h5", ["out_of_range.toml", "track.n_particles"], ["{o}/run", "{o}/models"]),
     ("option out of range", "nbp2d {d}/run_nbp --model {d}/limbs.h5 --particles 1",
      ["--particles"], NBP2D_OUT),
+    ("figure frame outside the video", "nbp2d {d}/run_nbp --model {d}/limbs.h5 "
+     "--figures 0,999", ["--figures", "999"], NBP2D_OUT),
     ("option missing", "proposals {seq}/video.avi --out {o}/run", ["--camera"], ["{o}/run"]),
 ]
 

@@ -70,3 +70,24 @@ def test_depth_order_and_occlusion_in_side_views(model):
     assert model.can_occlude[2, i["torso"], i["left_upper_arm"]]
     assert not model.can_occlude[2, i["left_upper_arm"], i["torso"]]
     np.testing.assert_allclose(model.view_prior.sum(), 1)
+
+
+def test_mirror_view_is_the_view_of_the_body_mirrored_in_depth(walk):
+    # every pose with its root on z = 0 and its camera 5 m down +z: mirror_pose reflects
+    # it through the plane perpendicular to the line of sight (same image, left and
+    # right exchanged); its view must be mirror_view of the pose's view
+    from scipy.spatial.transform import Rotation
+    from stages.body import quaternion as quat
+    from stages.body.skeleton import mirror_pose
+    Y = np.repeat(walk[::10], 8, axis=0)
+    Y[:, 2] = 0.0
+    # turned about +Y by 0, 45, ..., 315 degrees (+ 10 off the bins' edges)
+    yaw = Rotation.from_euler("y", np.tile(np.arange(8) * 45.0 + 10.0, len(walk[::10]))[:, None],
+                              degrees=True)
+    Y[:, 3:7] = quat.from_rotation(yaw * quat.to_rotation(Y[:, 3:7]))
+    cams = Y[:, :3] + [0.0, 1.0, 5.0]
+    v = limbs2d.view_indices(Y, cams)
+    assert len(np.unique(v)) == 8
+    np.testing.assert_array_equal(limbs2d.view_indices(mirror_pose(Y), cams),
+                                  limbs2d.mirror_view(v))
+    assert [limbs2d.mirror_view(k) for k in range(8)] == [4, 3, 2, 1, 0, 7, 6, 5]

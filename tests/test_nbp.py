@@ -1,5 +1,6 @@
 """PAMPAS on a 3-node chain with Gaussian potentials against the exact marginals."""
 import numpy as np
+import pytest
 
 from stages import nbp
 
@@ -67,3 +68,30 @@ def test_kernel_proposal_density_integrates_to_one():
     X, Yg = np.meshgrid(g, g)
     dens = np.exp(p.log_density(np.c_[X.ravel(), Yg.ravel()]))
     assert abs(dens.sum() * (g[1] - g[0]) ** 2 - 1) < 1e-3
+
+
+def test_tree_max_product_is_the_brute_force_optimum():
+    # a 5-node tree with a branching root (0 -> 1 -> 2, 0 -> 3, 3 -> 4), 2-4 states each
+    import itertools
+    rng = np.random.default_rng(3)
+    edges = [(0, 1), (1, 2), (0, 3), (3, 4)]
+    sizes = [3, 2, 4, 3, 2]
+    unary = [rng.normal(0, 1, n) for n in sizes]
+    pair = {e: rng.normal(0, 2, (sizes[e[0]], sizes[e[1]])) for e in edges}
+
+    def total(x):
+        return (sum(unary[i][x[i]] for i in range(5))
+                + sum(pair[(p, c)][x[p], x[c]] for p, c in edges))
+
+    best = max(itertools.product(*[range(n) for n in sizes]), key=total)
+    idx, score = nbp.tree_max_product(edges, unary, lambda p, c: pair[(p, c)])
+    assert tuple(idx) == best
+    assert score == pytest.approx(total(best))
+
+
+def test_tree_max_product_refuses_a_graph_that_is_not_one_tree():
+    unary = [np.zeros(2)] * 3
+    with pytest.raises(ValueError):
+        nbp.tree_max_product([(0, 1)], unary, lambda p, c: np.zeros((2, 2)))
+    with pytest.raises(ValueError):
+        nbp.tree_max_product([(0, 1), (1, 0)], unary, lambda p, c: np.zeros((2, 2)))

@@ -10,7 +10,8 @@ from conftest import render_clip
 
 from monopose_cli.app import app
 from stages.features import features_from_fg
-from stages.nbp2d import _likelihood, choose_views
+from stages.limbs2d import DIRECTED_EDGES, KINEMATIC_EDGES, LimbModel
+from stages.nbp2d import _likelihood, choose_views, joint_map
 from stages.proposals import part_log_likelihood
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
@@ -33,6 +34,33 @@ def test_choose_views_is_the_brute_force_optimum():
     best = max(itertools.product(range(k), repeat=T), key=total)
     got = choose_views(views, scores, cost)
     assert total(tuple(got)) == pytest.approx(total(best))
+
+
+def test_joint_map_is_the_brute_force_optimum():
+    # a random one-view model (two Gaussians per conditional), two candidates per part:
+    # the joint MAP against all 2^10 configurations
+    rng = np.random.default_rng(1)
+    E, C = len(DIRECTED_EDGES), 2
+    cov = np.tile(np.diag([40.0, 40.0, 0.3, 0.05, 0.1]), (1, E, C, 1, 1))
+    model = LimbModel(weights=np.full((1, E, C), 0.5),
+                      means=rng.normal(0, 1, (1, E, C, 5)) * [10, 10, 0.5, 0.1, 0.2],
+                      covariances=cov, depth_rank=np.zeros((1, 10), int),
+                      can_occlude=np.zeros((1, 10, 10), bool), view_prior=np.ones(1))
+    cands = [np.column_stack([rng.normal(100, 15, (2, 2)), rng.uniform(-3, 3, 2),
+                              rng.uniform(150, 250, 2), rng.uniform(0.3, 1, 2)])
+             for _ in range(10)]
+    phi = [rng.normal(0, 3, 2) for _ in range(10)]
+
+    def total(x):
+        X = np.stack([cands[p][i] for p, i in enumerate(x)])
+        return sum(phi[p][i] for p, i in enumerate(x)) + sum(
+            model.conditional(0, a, b).log_density(X[a:a + 1], X[b:b + 1])[0, 0]
+            for a, b in KINEMATIC_EDGES)
+
+    best = max(itertools.product(range(2), repeat=10), key=total)
+    X, score = joint_map(model, 0, cands, phi)
+    assert np.allclose(X, np.stack([cands[p][i] for p, i in enumerate(best)]))
+    assert score == pytest.approx(total(best), rel=1e-6)
 
 
 class DepthOrder:
