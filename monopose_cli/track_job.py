@@ -179,6 +179,14 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     runs = list(map_tasks(SmoothTask(proposals, temporal, loglik, config),
                           [(k,) for k in range(n_runs)], jobs, progress, "track: smoothing",
                           [len(expected)] * n_runs))
+    if config.moe_candidate:
+        # a candidate that follows no lineage: when every run's particles have settled
+        # on a wrong reading, the per-frame MoE expected pose, fitted, is still there
+        # (its particle set: the frame's MoE samples, cycled to the runs' particle count)
+        n = runs[0].particles.shape[1]
+        particles = samples[:, np.arange(n) % samples.shape[1]]
+        runs.append(track3d.TrackResult(pose=expected.astype(float), particles=particles,
+                                        weights=np.full(particles.shape[:2], 1.0 / n)))
     smoothed = np.stack([r.pose for r in runs], 1)                     # (T, K, 47)
     poses = smoothed
     if config.refine_iter > 0:
@@ -200,7 +208,8 @@ def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
                 fps: float, smoothed: np.ndarray, run: np.ndarray) -> None:
     """The FORMATS.md tracking artifact, written atomically: ``pose`` and ``markers3d``
     are the reported (refined) poses, ``smoothed/pose`` the belief means before the
-    image fit, ``smoothed/run`` which smoother run each frame took."""
+    image fit, ``smoothed/run`` which smoother run each frame took (``track.restarts``
+    itself: the MoE expected pose, ``track.moe_candidate``)."""
     markers = forward_kinematics(res.pose).markers * 1e3
     with artifacts.atomic_h5(out) as f:
         artifacts.stamp(f, STAGE, cfg, inputs)

@@ -49,7 +49,10 @@ class TrackConfig:
     ground_sigma_m: float = 0.02    # (0: off)
     balance_m: float = 0.15         # (0: off; train clips: rms 0.07 walking, 0.14 dancing)
     restarts: int = 8               # independent runs, combined by combine_runs
-    motion_m_per_s: float = 3.0     # a marker's typical speed, for combine_runs (sigma = / fps)
+    moe_candidate: bool = True      # the per-frame MoE expected pose, fitted, joins them
+    motion_m_per_s: float = 12.0    # combine_runs' tolerance of a marker's jump between
+                                    # frames (sigma = this / fps; chosen on the train
+                                    # renders from 3, 6, 12 and 30 m/s)
     outlier_weight: float = 0.0     # weight of psi^T's broad component (0: the paper's)
     outlier_scale: float = 10.0     # its standard deviations, in units of Sigma_T's
     refine_iter: int = 10           # LM iterations fitting each tracked pose to its image
