@@ -65,7 +65,7 @@ class FrameResult:
     scores : ndarray of shape (k,)           their joint scores (log p of the MAP)
     states : ndarray of shape (k, 10, N, 5)  belief particles per view and part
     weights : ndarray of shape (k, 10, N)    their normalised weights
-    map_states : ndarray of shape (k, 10, 5) the most likely sample per part
+    map_states : ndarray of shape (k, 10, 5) the most likely configuration (refined)
     view_posterior : ndarray of shape (8,)   p(V | I) of this frame alone
     """
 
@@ -214,9 +214,9 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
         return st, w
 
     # every solved view and its mirror interpretation: the same part candidates with
-    # left and right exchanged, seen from the mirrored view (silhouettes alone hardly
-    # tell them apart; the video's continuity will choose, see choose_views); each
-    # one's configuration is the joint MAP over its parts' candidates
+    # left and right exchanged, seen from the mirrored view (limbs2d.mirror_view;
+    # silhouettes alone hardly tell them apart, the video's continuity will choose, see
+    # choose_views); each one's configuration is the joint MAP over its candidates
     cands = []
     mirror = list(PART_MIRROR)
     for v, (res, X, score) in full.items():
