@@ -188,6 +188,7 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
          "must be 5 positive numbers (u, v, phi, s, f)"),
         (cfg.nbp2d.union_weight >= 0, "nbp2d.union_weight", "must be >= 0"),
         (cfg.nbp2d.refine_sweeps >= 0, "nbp2d.refine_sweeps", "must be >= 0"),
+        (cfg.nbp2d.screen in ("tree", "pampas"), "nbp2d.screen", "must be 'tree' or 'pampas'"),
         (cfg.predict.poses_2d >= 1, "predict.poses_2d", "must be >= 1"),
         (cfg.predict.train_noise_px >= 0, "predict.train_noise_px", "must be >= 0"),
         (cfg.views.noise_px >= 0, "views.noise_px", "must be >= 0"),

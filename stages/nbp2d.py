@@ -40,8 +40,10 @@ class Nbp2dConfig:
     n_particles: int = 100
     n_iter: int = 5
     views: int = 2                 # views solved in full (the most promising first)
-    screen_particles: int = 60     # particles of the per-view screening run
-    screen_iter: int = 3
+    screen: str = "tree"           # how every view is screened: "tree" (joint MAP over
+                                   # the proposals) or "pampas" (a short, small run:)
+    screen_particles: int = 60     # its particles
+    screen_iter: int = 3           # and iterations
     bandwidth: tuple = (3.0, 3.0, 0.08, 0.03, 0.05)   # proposal kernel (u, v, phi, rel s, f)
     proposal_floor: float = -4.0   # log weight floor of weak proposals (relative to best)
     effective_points: float = 15.0 # independent observations per part in phi(I | X_i)
@@ -170,15 +172,36 @@ def joint_map(model: LimbModel, view: int, candidates: list, log_phi: list
     return np.stack([candidates[p][i] for p, i in enumerate(idx)]), score
 
 
+def screen_views(features, proposals: list, model: LimbModel, colour_model=None,
+                 effective_points: float | None = None) -> np.ndarray:
+    """A score per view (8,): log p(V) plus the joint MAP's value over the bottom-up
+    proposals (:func:`joint_map`). The part likelihoods, without occlusion, do not
+    depend on the view and are evaluated once; each view costs one max-product."""
+    loglik = _likelihood(features, model, 0, colour_model, None, effective_points)
+    cand, log_phi = [], []
+    for p, q in enumerate(proposals):
+        X = _clip_states(q.states)
+        cand.append(X)
+        log_phi.append(loglik(p, X, None))
+    return np.array([joint_map(model, v, cand, log_phi)[1] + np.log(model.view_prior[v])
+                     for v in range(N_VIEWS)])
+
+
+def _clip_states(X: np.ndarray) -> np.ndarray:
+    """Part states in their valid ranges (angle wrapped, scale > 0, f in [0, 1.2])."""
+    X = np.array(X, float)
+    X[:, 2] = wrap_angle(X[:, 2])
+    X[:, 3] = np.maximum(X[:, 3], 1e-3)
+    X[:, 4] = np.clip(X[:, 4], 0.0, 1.2)
+    return X
+
+
 def _map_candidates(res: nbp.PampasResult, proposals: list, loglik) -> tuple[list, list]:
     """Per part: its belief particles and its bottom-up proposals, with their log phi
     (without occlusion: the parts in front are not yet chosen)."""
     cand, log_phi = [], []
     for p, (b, q) in enumerate(zip(res.beliefs, proposals)):
-        X = np.vstack([b.x, q.states]).astype(float)
-        X[:, 2] = wrap_angle(X[:, 2])
-        X[:, 3] = np.maximum(X[:, 3], 1e-3)
-        X[:, 4] = np.clip(X[:, 4], 0.0, 1.2)
+        X = _clip_states(np.vstack([b.x, q.states]))
         cand.append(X)
         log_phi.append(loglik(p, X, None))
     return cand, log_phi
@@ -189,8 +212,10 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
                 colour_model=None) -> FrameResult:
     """PAMPAS for one frame.
 
-    Every view is first screened with a short, small run; the ``config.views`` best
-    are solved in full; the view posterior comes from their joint scores.
+    Every view is first screened (``config.screen``: the joint MAP over the bottom-up
+    proposals, :func:`screen_views`, or a short, small PAMPAS run); the
+    ``config.views`` best are solved in full; the view posterior comes from their
+    joint scores.
 
     Parameters
     ----------
@@ -200,9 +225,12 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
     """
     proposals = make_proposals(states, scores, config)
     ep = config.effective_points
-    screen = np.array([_solve_view(features, proposals, model, v, colour_model,
-                                   config.screen_particles, config.screen_iter, rng, ep)[2]
-                       for v in range(N_VIEWS)])
+    if config.screen == "tree":
+        screen = screen_views(features, proposals, model, colour_model, ep)
+    else:
+        screen = np.array([_solve_view(features, proposals, model, v, colour_model,
+                                       config.screen_particles, config.screen_iter, rng,
+                                       ep)[2] for v in range(N_VIEWS)])
     chosen = np.argsort(-screen)[:config.views]
     full = {int(v): _solve_view(features, proposals, model, int(v), colour_model,
                                 config.n_particles, config.n_iter, rng, ep) for v in chosen}
