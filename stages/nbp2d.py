@@ -41,9 +41,9 @@ class Nbp2dConfig:
     n_iter: int = 5
     views: int = 2                 # views solved in full (the most promising first)
     screen: str = "tree"           # how every view is screened: "tree" (joint MAP over
-                                   # the proposals) or "pampas" (a short, small run:)
-    screen_particles: int = 60     # its particles
-    screen_iter: int = 3           # and iterations
+                                   # the proposals) or "pampas" (a short, small run of
+    screen_particles: int = 60     # this many particles
+    screen_iter: int = 3           # and iterations)
     bandwidth: tuple = (3.0, 3.0, 0.08, 0.03, 0.05)   # proposal kernel (u, v, phi, rel s, f)
     proposal_floor: float = -4.0   # log weight floor of weak proposals (relative to best)
     effective_points: float = 15.0 # independent observations per part in phi(I | X_i)
