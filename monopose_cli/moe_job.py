@@ -32,6 +32,7 @@ class MoeTask:
     X_map: np.ndarray          # (T, 10, 5)
     states: np.ndarray         # (T, 10, N, 5)
     weights: np.ndarray        # (T, 10, N)
+    joint: np.ndarray | None = None   # (T, S, 10, 5) whole-pose draws, if nbp2d made any
 
     def __call__(self, frames: list[int]) -> dict[str, np.ndarray]:
         expected = self.predictor.predict(self.X_map[frames], self.camera)      # (F, 47)
@@ -39,18 +40,24 @@ class MoeTask:
             proposals_from_beliefs(self.predictor, self.X_map[t], self.states[t],
                                    self.weights[t], self.camera, self.config.poses_2d,
                                    self.config.per_pose, self.config.mirror,
-                                   frame_rng(self.config.seed, t)) for t in frames])
+                                   frame_rng(self.config.seed, t),
+                                   None if self.joint is None else self.joint[t])
+            for t in frames])
         S = samples.shape[1]
         return {"expected": expected, "markers3d": forward_kinematics(expected).markers * 1e3,
                 "samples": samples, "weights": np.full((len(frames), S), 1.0 / S)}
 
 
-def read_nbp2d(run_dir: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray, str]:
-    """The most likely 2D poses, belief states and weights of ``RUN/nbp2d.h5``."""
+def read_nbp2d(run_dir: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray,
+                                         np.ndarray | None, str]:
+    """The most likely 2D poses, belief states and weights of ``RUN/nbp2d.h5``, and its
+    whole-pose draws ``beliefs/joint`` (T, S, 10, 5) when it has any (else None)."""
     path = Path(run_dir) / "nbp2d.h5"
     with artifacts.open_artifact(path, "nbp2d") as f:
+        joint = f["beliefs/joint"][()].astype(float) if "beliefs/joint" in f else None
         out = (f["map/X"][()].astype(float), f["beliefs/states"][()].astype(float),
-               f["beliefs/weights"][()].astype(float))
+               f["beliefs/weights"][()].astype(float),
+               joint if joint is not None and joint.shape[1] > 0 else None)
     return out + (artifacts.file_hash(path),)       # its content: any change re-runs this
 
 
@@ -61,7 +68,7 @@ def run_predict_moe(run_dir: Path, model_path: Path, config: MoeRunConfig, jobs:
     ``weights`` (T, S)."""
     run_dir = Path(run_dir)
     _, camera, _, info = read_run_inputs(run_dir)
-    X_map, states, weights, nbp_hash = read_nbp2d(run_dir)
+    X_map, states, weights, joint, nbp_hash = read_nbp2d(run_dir)
     check_frame_count(run_dir / "nbp2d.h5", len(X_map), info)
     predictor, model_cfg = artifacts.load_predictor(model_path)
     cfg = {"predict_moe": dataclasses.asdict(config), "model_action": model_cfg.get("action")}
@@ -69,7 +76,7 @@ def run_predict_moe(run_dir: Path, model_path: Path, config: MoeRunConfig, jobs:
     S = config.n_samples
     out = run_per_frame(
         run_dir / OUT_NAME, STAGE, cfg, inputs, len(X_map),
-        MoeTask(predictor, camera, config, X_map, states, weights),
+        MoeTask(predictor, camera, config, X_map, states, weights, joint),
         {"expected": ((Y_DIM,), np.float64), "markers3d": ((15, 3), np.float32),
          "samples": ((S, Y_DIM), np.float32), "weights": ((S,), np.float32)},
         jobs=jobs, chunk=16, progress=progress, force=force,

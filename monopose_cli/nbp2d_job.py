@@ -41,7 +41,8 @@ class Nbp2dTask:
     scores: np.ndarray          # (T, 10, K)
 
     def __call__(self, frames: list[int]) -> dict[str, np.ndarray]:
-        out = {k: [] for k in ("views", "scores", "states", "weights", "map", "posterior")}
+        out = {k: [] for k in ("views", "scores", "states", "weights", "map", "posterior",
+                               "joint")}
         for t, img in zip(frames, read_frames(self.video, frames)):
             feats = compute_features(img, self.background)
             r = nbp2d.infer_frame(feats, self.states[t].astype(float),
@@ -49,8 +50,10 @@ class Nbp2dTask:
                                   frame_rng(self.config.seed, t))
             for k, v in (("views", r.views), ("scores", r.scores), ("states", r.states),
                          ("weights", r.weights), ("map", r.map_states),
-                         ("posterior", r.view_posterior)):
+                         ("posterior", r.view_posterior), ("joint", r.joint)):
                 out[k].append(v)
+        if not self.config.joint_samples:
+            del out["joint"]
         return {k: np.stack(v) for k, v in out.items()}
 
 
@@ -88,7 +91,9 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         run_dir / FRAMES_NAME, "nbp2d-views", cfg, inputs, info.n_frames, task,
         {"views": ((k,), np.int16), "scores": ((k,), np.float64),
          "states": ((k, N_PARTS, n, 5), np.float32), "weights": ((k, N_PARTS, n), np.float32),
-         "map": ((k, N_PARTS, 5), np.float32), "posterior": ((nbp2d.N_VIEWS,), np.float32)},
+         "map": ((k, N_PARTS, 5), np.float32), "posterior": ((nbp2d.N_VIEWS,), np.float32),
+         **({"joint": ((k, config.joint_samples, N_PARTS, 5), np.float32)}
+            if config.joint_samples else {})},
         jobs=jobs, chunk=2, progress=progress, force=force)
     with h5py.File(frames_path, "r") as f:
         views, vscores = f["views"][()].astype(int), f["scores"][()]
@@ -97,6 +102,8 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         T = len(path)
         pick = lambda name: f[name][()][np.arange(T), path]
         chosen = {"states": pick("states"), "weights": pick("weights"), "map": pick("map")}
+        if config.joint_samples:
+            chosen["joint"] = pick("joint")
         posterior = f["posterior"][()]
     X = chosen["map"].astype(float)
     person = person_mask(run_dir / "proposals.h5")
@@ -105,6 +112,10 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         artifacts.stamp(f, "nbp2d", cfg, inputs)
         f.create_dataset("beliefs/states", data=chosen["states"])
         f.create_dataset("beliefs/weights", data=chosen["weights"])
+        if "joint" in chosen:
+            d = f.create_dataset("beliefs/joint", data=chosen["joint"])   # (T, S, 10, 5)
+            d.attrs["about"] = "whole 2D poses drawn from the tree distribution over " \
+                               "the belief particles and proposals (nbp2d.joint_samples)"
         f.create_dataset("view_posterior", data=posterior)
         f.create_dataset("view", data=views[np.arange(T), path].astype(np.int16))
         f.create_dataset("map/X", data=X.astype(np.float32))

@@ -415,26 +415,32 @@ def draw_2d_poses(states: np.ndarray, weights: np.ndarray, n: int,
 
 def proposals_from_beliefs(predictor: PosePredictor, X_map: np.ndarray, states: np.ndarray,
                            weights: np.ndarray, camera: Camera, n_poses: int,
-                           n_per_pose: int, mirror: bool, rng: np.random.Generator
-                           ) -> np.ndarray:
+                           n_per_pose: int, mirror: bool, rng: np.random.Generator,
+                           joint: np.ndarray | None = None) -> np.ndarray:
     """3D proposals of one frame: samples of p(Y | X) with X from the 2D beliefs (§5).
 
-    The 2D poses are the most likely one and ``n_poses - 1`` draws from the part
-    beliefs; with ``mirror`` each also in its left/right-exchanged reading (a
-    silhouette hardly tells which limb is the near one: the tracker's image likelihood
-    and temporal continuity choose).
+    The 2D poses are the most likely one and ``n_poses - 1`` draws: of the 2D stage's
+    whole-pose draws ``joint`` when given (parts that fit together), else of each
+    part's belief on its own; with ``mirror`` each also in its left/right-exchanged
+    reading (a silhouette hardly tells which limb is the near one: the tracker's image
+    likelihood and temporal continuity choose).
 
     Parameters
     ----------
     X_map : ndarray of shape (10, 5)
     states : ndarray of shape (10, N, 5)
     weights : ndarray of shape (10, N)
+    joint : ndarray of shape (S, 10, 5), optional
 
     Returns
     -------
     ndarray of shape (n_poses * (1 + mirror) * n_per_pose, 47), world poses
     """
-    X = np.concatenate([X_map[None], draw_2d_poses(states, weights, n_poses - 1, rng)])
+    if joint is not None and len(joint) and n_poses > 1:
+        draws = joint[rng.choice(len(joint), size=n_poses - 1, replace=len(joint) < n_poses - 1)]
+    else:
+        draws = draw_2d_poses(states, weights, n_poses - 1, rng)
+    X = np.concatenate([X_map[None], draws])
     if mirror:
         X = np.concatenate([X, X[:, list(PART_MIRROR)]])
     return predictor.sample(X, camera, n_per_pose, rng).reshape(-1, Y_DIM)

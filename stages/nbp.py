@@ -55,6 +55,22 @@ def viterbi(log_unary: np.ndarray, log_pairwise: np.ndarray) -> np.ndarray:
     return path
 
 
+def _tree_order(edges: Sequence[tuple[int, int]], n_nodes: int) -> tuple[list, dict]:
+    """The nodes depth-first from the root (parents before children) and each node's
+    parent; refuses edges that do not form one tree over all nodes."""
+    parent = {c: p for p, c in edges}
+    children = {i: [c for p, c in edges if p == i] for i in range(n_nodes)}
+    roots = [i for i in range(n_nodes) if i not in parent]
+    order, stack = [], roots[:1]
+    while stack:
+        i = stack.pop()
+        order.append(i)
+        stack.extend(children[i])
+    if len(roots) != 1 or len(order) != n_nodes or len(parent) != len(edges):
+        raise ValueError("edges must form one tree over all nodes")
+    return order, parent
+
+
 def tree_max_product(edges: Sequence[tuple[int, int]], log_unary: Sequence[np.ndarray],
                      log_pairwise: Callable[[int, int], np.ndarray]) -> tuple[np.ndarray, float]:
     """Exact max-product on a tree of discrete nodes (Viterbi on a tree): the
@@ -78,16 +94,8 @@ def tree_max_product(edges: Sequence[tuple[int, int]], log_unary: Sequence[np.nd
     idx : ndarray of shape (P,), the chosen candidate per node;  score : float, its value
     """
     P = len(log_unary)
-    parent = {c: p for p, c in edges}
-    children = {i: [c for p, c in edges if p == i] for i in range(P)}
-    roots = [i for i in range(P) if i not in parent]
-    order, stack = [], roots[:1]           # depth-first: parents before children
-    while stack:
-        i = stack.pop()
-        order.append(i)
-        stack.extend(children[i])
-    if len(roots) != 1 or len(order) != P or len(parent) != len(edges):
-        raise ValueError("edges must form one tree over all nodes")
+    order, parent = _tree_order(edges, P)
+    root = order[0]
     total = [np.asarray(u, float).copy() for u in log_unary]   # phi_i + incoming mu
     best_child = {}
     for c in reversed(order[1:]):          # children before parents
@@ -96,10 +104,10 @@ def tree_max_product(edges: Sequence[tuple[int, int]], log_unary: Sequence[np.nd
         best_child[c] = np.argmax(cand, axis=1)
         total[p] = total[p] + cand[np.arange(len(cand)), best_child[c]]
     idx = np.zeros(P, int)
-    idx[roots[0]] = int(np.argmax(total[roots[0]]))
+    idx[root] = int(np.argmax(total[root]))
     for c in order[1:]:
         idx[c] = best_child[c][idx[parent[c]]]
-    return idx, float(total[roots[0]][idx[roots[0]]])
+    return idx, float(total[root][idx[root]])
 
 
 class Conditional(Protocol):
@@ -256,3 +264,45 @@ def pampas(graph: Graph, proposals: Sequence[Proposal],
             beliefs[j] = Particles(x, normalise_log(log_target - log_q),
                                    {i: log_msgs[k] for k, i in enumerate(nbrs)}, log_target)
     return PampasResult(beliefs=beliefs, iterations=n_iter)
+
+
+def tree_sample(edges: Sequence[tuple[int, int]], log_unary: Sequence[np.ndarray],
+                log_pairwise: Callable[[int, int], np.ndarray], n: int,
+                rng: np.random.Generator) -> np.ndarray:
+    """Exact draws from a tree of discrete nodes, p(x) ∝ exp(sum_i log_unary[i][x_i]
+    + sum_(p, c) log_pairwise(p, c)[x_p, x_c]).
+
+    Sum-product from the leaves up, m_c(x_p) = log sum_x_c exp[log psi_pc(x_p, x_c)
+    + log phi_c(x_c) + sum_(children k of c) m_k(x_c)], then ancestral sampling from the
+    root down: x_root from its marginal, each child from p(x_c | x_p).
+
+    Parameters
+    ----------
+    edges, log_unary, log_pairwise : as :func:`tree_max_product`
+    n : number of draws
+
+    Returns
+    -------
+    ndarray of shape (n, P): the candidate index of every node in every draw
+    """
+    P = len(log_unary)
+    order, parent = _tree_order(edges, P)
+    root = order[0]
+    total = [np.asarray(u, float).copy() for u in log_unary]
+    joint = {}
+    for c in reversed(order[1:]):
+        joint[c] = np.asarray(log_pairwise(parent[c], c), float) + total[c][None]
+        total[parent[c]] = total[parent[c]] + logsumexp(joint[c], axis=1)
+
+    def draw(log_p: np.ndarray) -> np.ndarray:
+        """One index per row of log_p (m, K), by inverse CDF."""
+        w = np.exp(log_p - log_p.max(axis=1, keepdims=True))
+        cdf = np.cumsum(w, axis=1)
+        u = rng.random(len(w))[:, None] * cdf[:, -1:]
+        return np.minimum((u > cdf).sum(axis=1), w.shape[1] - 1)
+
+    idx = np.zeros((n, P), int)
+    idx[:, root] = draw(np.repeat(total[root][None], n, 0))
+    for c in order[1:]:
+        idx[:, c] = draw(joint[c][idx[:, parent[c]]])
+    return idx

@@ -54,6 +54,8 @@ class Nbp2dConfig:
     refine_sweeps: int = 12        # and first climbed by union2d.refine_configuration
     joint_map: bool = True         # candidates: the joint MAP over belief particles and
                                    # proposals (else each belief's best particle)
+    joint_samples: int = 9         # whole 2D poses drawn per candidate from that tree
+                                   # distribution (predict-moe's 2D inputs; 0: none)
     seed: int = 0
 
 
@@ -69,6 +71,8 @@ class FrameResult:
     weights : ndarray of shape (k, 10, N)    their normalised weights
     map_states : ndarray of shape (k, 10, 5) the most likely configuration (refined)
     view_posterior : ndarray of shape (8,)   p(V | I) of this frame alone
+    joint : ndarray of shape (k, S, 10, 5)   whole poses drawn per candidate
+                                             (:func:`joint_samples`; S may be 0)
     """
 
     views: np.ndarray
@@ -77,6 +81,7 @@ class FrameResult:
     weights: np.ndarray
     map_states: np.ndarray
     view_posterior: np.ndarray
+    joint: np.ndarray
 
     @property
     def markers2d(self) -> np.ndarray:
@@ -146,8 +151,8 @@ def _solve_view(features, proposals, model, view, colour_model, n_particles, n_i
     return res, X, joint_score(model, view, X, loglik)
 
 
-def joint_map(model: LimbModel, view: int, candidates: list, log_phi: list
-              ) -> tuple[np.ndarray, float]:
+def joint_map(model: LimbModel, view: int, candidates: list, log_phi: list,
+              pairwise: dict | None = None) -> tuple[np.ndarray, float]:
     """The most likely whole configuration among discrete candidate states of the parts.
 
     Exact max-product on the kinematic tree (:func:`stages.nbp.tree_max_product`) of
@@ -161,15 +166,32 @@ def joint_map(model: LimbModel, view: int, candidates: list, log_phi: list
     ----------
     candidates : 10 arrays, part i's of shape (n_i, 5)
     log_phi : 10 arrays, part i's of shape (n_i,): log phi(I | X_i) at its candidates
+    pairwise : :func:`kinematic_pairwise` of these candidates, if already computed
 
     Returns
     -------
     X : ndarray of shape (10, 5);  score : float, the maximised sum
     """
-    idx, score = nbp.tree_max_product(
-        KINEMATIC_EDGES, log_phi,
-        lambda a, b: model.conditional(view, a, b).log_density(candidates[a], candidates[b]))
+    pairwise = kinematic_pairwise(model, view, candidates) if pairwise is None else pairwise
+    idx, score = nbp.tree_max_product(KINEMATIC_EDGES, log_phi, lambda a, b: pairwise[(a, b)])
     return np.stack([candidates[p][i] for p, i in enumerate(idx)]), score
+
+
+def kinematic_pairwise(model: LimbModel, view: int, candidates: list) -> dict:
+    """log psi^K_ij(X_j | X_i, V) between all candidates of every kinematic edge:
+    ``{(i, j): ndarray (n_i, n_j)}``."""
+    return {(a, b): model.conditional(view, a, b).log_density(candidates[a], candidates[b])
+            for a, b in KINEMATIC_EDGES}
+
+
+def joint_samples(model: LimbModel, view: int, candidates: list, log_phi: list, n: int,
+                  rng: np.random.Generator, pairwise: dict | None = None) -> np.ndarray:
+    """n whole configurations (n, 10, 5) drawn from the same tree distribution over the
+    candidates as :func:`joint_map` maximises (:func:`stages.nbp.tree_sample`): 2D
+    poses whose parts fit together, unlike independent draws from each part's belief."""
+    pairwise = kinematic_pairwise(model, view, candidates) if pairwise is None else pairwise
+    idx = nbp.tree_sample(KINEMATIC_EDGES, log_phi, lambda a, b: pairwise[(a, b)], n, rng)
+    return np.stack([candidates[p][idx[:, p]] for p in range(N_PARTS)], axis=1)
 
 
 def screen_views(features, proposals: list, model: LimbModel, colour_model=None,
@@ -250,21 +272,30 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
     for v, (res, X, score) in full.items():
         st, w = top(res)
         vm = mirror_view(v)
-        if config.joint_map:
+        S = config.joint_samples
+        J = Jm = np.zeros((0, N_PARTS, 5))
+        if config.joint_map or S > 0:
             loglik = _likelihood(features, model, v, colour_model, rng, ep)
             cand, log_phi = _map_candidates(res, proposals, loglik)
-            X = joint_map(model, v, cand, log_phi)[0]
-            Xm = joint_map(model, vm, [cand[p] for p in mirror], [log_phi[p] for p in mirror])[0]
+            cand_m, log_phi_m = [cand[p] for p in mirror], [log_phi[p] for p in mirror]
+            pw = kinematic_pairwise(model, v, cand)
+            pw_m = kinematic_pairwise(model, vm, cand_m)
+            if S > 0:
+                J = joint_samples(model, v, cand, log_phi, S, rng, pw)
+                Jm = joint_samples(model, vm, cand_m, log_phi_m, S, rng, pw_m)
+        if config.joint_map:
+            X = joint_map(model, v, cand, log_phi, pw)[0]
+            Xm = joint_map(model, vm, cand_m, log_phi_m, pw_m)[0]
             if config.union_weight <= 0:
                 score = joint_score(model, v, X, loglik)
         else:
             Xm = X[mirror]
-        cands.append((v, score, st, w, X))
+        cands.append((v, score, st, w, X, J))
         score_m = None if config.union_weight > 0 else joint_score(   # else rescored below
             model, vm, Xm, _likelihood(features, model, vm, colour_model, rng, ep))
-        cands.append((vm, score_m, st[mirror], w[mirror], Xm))
+        cands.append((vm, score_m, st[mirror], w[mirror], Xm, Jm))
     if config.union_weight > 0:
-        cands = [rescore(c, features, model, config, rng) for c in cands]
+        cands = [rescore(c[:5], features, model, config, rng) + (c[5],) for c in cands]
     cands.sort(key=lambda c: -c[1])
     scores_v = np.full(N_VIEWS, -np.inf)
     for v, score, *_ in cands:
@@ -274,7 +305,8 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
                        scores=np.array([c[1] for c in cands]),
                        states=np.stack([c[2] for c in cands]),
                        weights=np.stack([c[3] for c in cands]),
-                       map_states=np.stack([c[4] for c in cands]), view_posterior=post)
+                       map_states=np.stack([c[4] for c in cands]), view_posterior=post,
+                       joint=np.stack([c[5] for c in cands]))
 
 
 def rescore(cand: tuple, features, model: LimbModel, config: Nbp2dConfig,

@@ -63,3 +63,28 @@ def test_predictor_fits_training_poses(walk):
     S = pred.sample(states_from_pose(walk[:3], cam), cam, 5, np.random.default_rng(0))
     assert S.shape == (3, 5, 47)
     np.testing.assert_allclose(np.linalg.norm(S[..., 3:].reshape(3, 5, 11, 4), axis=-1), 1)
+
+
+def test_proposals_from_beliefs_take_the_whole_pose_draws_when_given():
+    from stages.lift3d import proposals_from_beliefs
+
+    class Recorder:
+        """A predictor whose samples carry the torso u of the 2D pose they came from."""
+
+        def sample(self, X, camera, n, rng):
+            return np.repeat(X[:, 0, 0], n)[:, None] * np.ones((1, 47))
+
+    rng = np.random.default_rng(0)
+    X_map = np.zeros((10, 5))
+    X_map[0, 0] = 1.0
+    states = np.zeros((10, 4, 5))
+    states[0, :, 0] = [10.0, 11.0, 12.0, 13.0]            # the torso's belief particles
+    weights = np.full((10, 4), 0.25)
+    joint = np.zeros((3, 10, 5))
+    joint[:, 0, 0] = [100.0, 101.0, 102.0]                # whole-pose draws
+    u = proposals_from_beliefs(Recorder(), X_map, states, weights, None, 5, 2, False, rng,
+                               joint)[:, 0]
+    assert u[0] == 1.0 and len(u) == 10                   # the MAP first, 2 samples each
+    assert set(u[2:]) <= {100.0, 101.0, 102.0}
+    u = proposals_from_beliefs(Recorder(), X_map, states, weights, None, 5, 2, False, rng)[:, 0]
+    assert set(u[2:]) <= {10.0, 11.0, 12.0, 13.0}          # without them: the part beliefs

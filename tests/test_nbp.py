@@ -95,3 +95,24 @@ def test_tree_max_product_refuses_a_graph_that_is_not_one_tree():
         nbp.tree_max_product([(0, 1)], unary, lambda p, c: np.zeros((2, 2)))
     with pytest.raises(ValueError):
         nbp.tree_max_product([(0, 1), (1, 0)], unary, lambda p, c: np.zeros((2, 2)))
+
+
+def test_tree_sample_draws_the_exact_joint():
+    # a 4-node tree (0 -> 1, 0 -> 2, 2 -> 3), 2-3 states each: the frequencies of 40000
+    # draws against the enumerated joint distribution
+    import itertools
+    rng = np.random.default_rng(5)
+    edges = [(0, 1), (0, 2), (2, 3)]
+    sizes = [2, 3, 2, 3]
+    unary = [rng.normal(0, 1, k) for k in sizes]
+    pair = {e: rng.normal(0, 1, (sizes[e[0]], sizes[e[1]])) for e in edges}
+    configs = list(itertools.product(*[range(k) for k in sizes]))
+    logp = np.array([sum(unary[i][x[i]] for i in range(4)) +
+                     sum(pair[(p, c)][x[p], x[c]] for p, c in edges) for x in configs])
+    exact = np.exp(logp - logp.max())
+    exact /= exact.sum()
+    n = 40000
+    idx = nbp.tree_sample(edges, unary, lambda p, c: pair[(p, c)], n, rng)
+    code = {x: k for k, x in enumerate(configs)}
+    freq = np.bincount([code[tuple(r)] for r in idx], minlength=len(configs)) / n
+    np.testing.assert_allclose(freq, exact, atol=4 * np.sqrt(exact.max() / n))

@@ -114,6 +114,9 @@ def test_nbp2d_run_through_the_cli(tmp_path):
         assert f["beliefs/states"].shape == (T, 10, 20, 5)
         assert f["view_posterior"].shape == (T, 8)
         np.testing.assert_allclose(f["beliefs/weights"][()].sum(-1), 1, rtol=1e-4)
+        # the whole-pose draws (nbp2d.joint_samples per frame) for predict-moe
+        joint = f["beliefs/joint"][()]
+        assert joint.shape == (T, 9, 10, 5) and np.isfinite(joint).all()
         assert f["done"][()].all() and f.attrs["stage"] == "nbp2d"
         err = np.linalg.norm(f["map/markers2d"][()] - g["markers2d"][()], axis=-1).mean()
     # a tiny model and few particles: not accurate, but on the person, not anywhere
