@@ -54,10 +54,9 @@ def read_nbp2d(run_dir: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     whole-pose draws ``beliefs/joint`` (T, S, 10, 5) when it has any (else None)."""
     path = Path(run_dir) / "nbp2d.h5"
     with artifacts.open_artifact(path, "nbp2d") as f:
-        joint = f["beliefs/joint"][()].astype(float) if "beliefs/joint" in f else None
         out = (f["map/X"][()].astype(float), f["beliefs/states"][()].astype(float),
                f["beliefs/weights"][()].astype(float),
-               joint if joint is not None and joint.shape[1] > 0 else None)
+               f["beliefs/joint"][()].astype(float) if "beliefs/joint" in f else None)
     return out + (artifacts.file_hash(path),)       # its content: any change re-runs this
 
 

@@ -41,8 +41,9 @@ class Nbp2dTask:
     scores: np.ndarray          # (T, 10, K)
 
     def __call__(self, frames: list[int]) -> dict[str, np.ndarray]:
-        out = {k: [] for k in ("views", "scores", "states", "weights", "map", "posterior",
-                               "joint")}
+        names = ("views", "scores", "states", "weights", "map", "posterior") + \
+            (("joint",) if self.config.joint_samples else ())
+        out = {k: [] for k in names}
         for t, img in zip(frames, read_frames(self.video, frames)):
             feats = compute_features(img, self.background)
             r = nbp2d.infer_frame(feats, self.states[t].astype(float),
@@ -51,9 +52,8 @@ class Nbp2dTask:
             for k, v in (("views", r.views), ("scores", r.scores), ("states", r.states),
                          ("weights", r.weights), ("map", r.map_states),
                          ("posterior", r.view_posterior), ("joint", r.joint)):
-                out[k].append(v)
-        if not self.config.joint_samples:
-            del out["joint"]
+                if k in out:
+                    out[k].append(v)
         return {k: np.stack(v) for k, v in out.items()}
 
 

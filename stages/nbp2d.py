@@ -115,10 +115,7 @@ def _likelihood(features, model: LimbModel, view: int, colour_model, rng,
     current beliefs (a list of nbp.Particles), or by their states in one configuration
     (an array (10, 5)); no occlusion with None."""
     def loglik(part: int, X: np.ndarray, beliefs) -> np.ndarray:
-        X = X.copy()
-        X[:, 2] = wrap_angle(X[:, 2])
-        X[:, 3] = np.maximum(X[:, 3], 1e-3)
-        X[:, 4] = np.clip(X[:, 4], 0.0, 1.2)
+        X = _clip_states(X)
         occ = model.occluders(view, part) if beliefs is not None else []
         if not occ:
             return part_log_likelihood(features, X, part, colour_model=colour_model,
@@ -195,16 +192,14 @@ def joint_samples(model: LimbModel, view: int, candidates: list, log_phi: list, 
 
 
 def screen_views(features, proposals: list, model: LimbModel, colour_model=None,
-                 effective_points: float | None = None) -> np.ndarray:
+                 effective_points: float | None = None,
+                 scored: tuple[list, list] | None = None) -> np.ndarray:
     """A score per view (8,): log p(V) plus the joint MAP's value over the bottom-up
     proposals (:func:`joint_map`). The part likelihoods, without occlusion, do not
-    depend on the view and are evaluated once; each view costs one max-product."""
-    loglik = _likelihood(features, model, 0, colour_model, None, effective_points)
-    cand, log_phi = [], []
-    for p, q in enumerate(proposals):
-        X = _clip_states(q.states)
-        cand.append(X)
-        log_phi.append(loglik(p, X, None))
+    depend on the view and are evaluated once (or given: ``scored``, the proposals'
+    :func:`_scored_candidates`); each view costs one max-product."""
+    cand, log_phi = scored or _scored_candidates([q.states for q in proposals], features,
+                                                 model, colour_model, effective_points)
     return np.array([joint_map(model, v, cand, log_phi)[1] + np.log(model.view_prior[v])
                      for v in range(N_VIEWS)])
 
@@ -218,15 +213,26 @@ def _clip_states(X: np.ndarray) -> np.ndarray:
     return X
 
 
-def _map_candidates(res: nbp.PampasResult, proposals: list, loglik) -> tuple[list, list]:
-    """Per part: its belief particles and its bottom-up proposals, with their log phi
-    (without occlusion: the parts in front are not yet chosen)."""
-    cand, log_phi = [], []
-    for p, (b, q) in enumerate(zip(res.beliefs, proposals)):
-        X = _clip_states(np.vstack([b.x, q.states]))
-        cand.append(X)
-        log_phi.append(loglik(p, X, None))
-    return cand, log_phi
+def _scored_candidates(states: list, features, model: LimbModel, colour_model=None,
+                       effective_points: float | None = None) -> tuple[list, list]:
+    """Per part: its candidate states (n_i, 5), clipped to their valid ranges, and their
+    log phi without occlusion (the parts in front are not chosen yet), which is the
+    same in every view."""
+    loglik = _likelihood(features, model, 0, colour_model, None, effective_points)
+    cand = [_clip_states(X) for X in states]
+    return cand, [loglik(p, X, None) for p, X in enumerate(cand)]
+
+
+def _map_candidates(res: nbp.PampasResult, proposals: tuple[list, list], features,
+                    model: LimbModel, colour_model=None,
+                    effective_points: float | None = None) -> tuple[list, list]:
+    """Per part: its belief particles and its bottom-up proposals, with their log phi;
+    ``proposals`` are the proposals' :func:`_scored_candidates`, scored once per frame."""
+    bel, bel_phi = _scored_candidates([b.x for b in res.beliefs], features, model,
+                                      colour_model, effective_points)
+    prop, prop_phi = proposals
+    return ([np.vstack([b, q]) for b, q in zip(bel, prop)],
+            [np.concatenate([b, q]) for b, q in zip(bel_phi, prop_phi)])
 
 
 def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbModel,
@@ -247,8 +253,13 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
     """
     proposals = make_proposals(states, scores, config)
     ep = config.effective_points
+    S = config.joint_samples
+    scored = None      # the proposals' log phi, once, for the screen and the candidates
+    if config.screen == "tree" or config.joint_map or S > 0:
+        scored = _scored_candidates([q.states for q in proposals], features, model,
+                                    colour_model, ep)
     if config.screen == "tree":
-        screen = screen_views(features, proposals, model, colour_model, ep)
+        screen = screen_views(features, proposals, model, colour_model, ep, scored)
     else:
         screen = np.array([_solve_view(features, proposals, model, v, colour_model,
                                        config.screen_particles, config.screen_iter, rng,
@@ -272,11 +283,9 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
     for v, (res, X, score) in full.items():
         st, w = top(res)
         vm = mirror_view(v)
-        S = config.joint_samples
         J = Jm = np.zeros((0, N_PARTS, 5))
         if config.joint_map or S > 0:
-            loglik = _likelihood(features, model, v, colour_model, rng, ep)
-            cand, log_phi = _map_candidates(res, proposals, loglik)
+            cand, log_phi = _map_candidates(res, scored, features, model, colour_model, ep)
             cand_m, log_phi_m = [cand[p] for p in mirror], [log_phi[p] for p in mirror]
             pw = kinematic_pairwise(model, v, cand)
             pw_m = kinematic_pairwise(model, vm, cand_m)
@@ -287,7 +296,8 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
             X = joint_map(model, v, cand, log_phi, pw)[0]
             Xm = joint_map(model, vm, cand_m, log_phi_m, pw_m)[0]
             if config.union_weight <= 0:
-                score = joint_score(model, v, X, loglik)
+                score = joint_score(model, v, X, _likelihood(features, model, v,
+                                                             colour_model, rng, ep))
         else:
             Xm = X[mirror]
         cands.append((v, score, st, w, X, J))
