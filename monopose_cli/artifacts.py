@@ -133,9 +133,12 @@ def _read_moe(g: h5py.Group) -> MixtureOfExperts:
 
 def save_predictor(path: Path | str, predictor: PosePredictor, config: dict,
                    inputs_hash: str, extra: dict | None = None,
-                   temporal_rates: np.ndarray | None = None) -> None:
-    """``models/ACTION.h5``: both MoEs, the feature options, the config and the train
-    clips' rates of change per pose coordinate (the tracker's Sigma_T, §6)."""
+                   temporal_rates: np.ndarray | None = None,
+                   heading: tuple[float, float, float] | None = None) -> None:
+    """``models/ACTION.h5``: both MoEs, the feature options, the config and what the
+    tracker (§6) learns from the train clips: the rates of change per pose coordinate
+    (its Sigma_T) and ``heading`` = (forward speed m/s, spread m/s, time scale s) of
+    :class:`stages.track3d.Heading`."""
     with atomic_h5(path) as f:
         stamp(f, "train-moe", config, inputs_hash)
         f.attrs["kind"] = "pose-predictor"
@@ -150,6 +153,9 @@ def save_predictor(path: Path | str, predictor: PosePredictor, config: dict,
         if temporal_rates is not None:
             d = f.create_dataset("temporal_rates", data=np.asarray(temporal_rates, float))
             d.attrs["units"] = "pose units per second (RMS of frame-to-frame change)"
+        if heading is not None:
+            d = f.create_dataset("heading", data=np.asarray(heading, float))
+            d.attrs["fields"] = "forward speed (m/s), spread (m/s), velocity time scale (s)"
 
 
 def load_predictor(path: Path | str) -> tuple[PosePredictor, dict]:
@@ -175,6 +181,16 @@ def load_temporal_rates(path: Path | str) -> np.ndarray:
             raise InputError(f"{path}: the model has no temporal rates for tracking; "
                              f"retrain it with `monopose train-moe`")
         return f["temporal_rates"][()]
+
+
+def load_heading(path: Path | str) -> tuple[float, float, float]:
+    """The train clips' heading model (forward speed, spread, time scale) stored with a
+    MoE model."""
+    with open_artifact(path, "train-moe") as f:
+        if "heading" not in f or f["heading"].shape != (3,):
+            raise InputError(f"{path}: the model has no heading model for tracking; "
+                             f"retrain it with `monopose train-moe`")
+        return tuple(float(x) for x in f["heading"][()])
 
 
 # ------------------------------------------------------------ 2D limb model

@@ -34,6 +34,7 @@ def noisy_config(cfg: ActionConfig) -> ActionConfig:
 def _usable_moe(path: Path) -> bool:
     try:
         artifacts.load_temporal_rates(path)
+        artifacts.load_heading(path)
         return True
     except InputError:
         return False

@@ -80,15 +80,17 @@ def train_moe(cfg: ActionConfig, mocap_path: Path, out: Path) -> dict:
     for w in caught:
         say(f"train-moe: warning: {w.message} (raise moe.max_iter to run EM longer)")
     seconds = time.perf_counter() - t0
-    from stages.track3d import temporal_rates
+    from stages.track3d import HEADING_SMOOTH_S, heading_model, temporal_rates
     rates = temporal_rates([c.Y for c in clips], [c.fps for c in clips])
+    heading = heading_model([c.Y for c in clips], [c.fps for c in clips])
     predictor.ground_height = lift3d.lowest_ankle_height(poses)
     predictor.ground_weight = m.ground_weight
     artifacts.save_predictor(out, predictor, cfg.to_dict(),
                              artifacts.file_hash(mocap_path),
                              extra={"action": cfg.action, "train_seconds": seconds,
                                     "train_clips": json.dumps([c.name for c in clips])},
-                             temporal_rates=rates)
+                             temporal_rates=rates,
+                             heading=(heading.speed, heading.sigma, HEADING_SMOOTH_S))
     return {"action": cfg.action, "pairs": len(pairs.features), "seconds": seconds,
             "theta_iterations": predictor.theta_model.n_iter_,
             "gamma_iterations": predictor.gamma_model.n_iter_, "out": str(out)}

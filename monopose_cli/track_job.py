@@ -3,7 +3,8 @@
 
 The per-frame image features (silhouette and edge distance maps) are computed in
 parallel, then the runs of the chain smoother over the batch (one per worker), then
-the fit of every run's poses to their frames. The artifact is written atomically and
+the fit of every run's poses to their frames, their combination, and the depth
+mirrors' fit and the combination again under the heading prior. The artifact is written atomically and
 reused when its config and inputs are unchanged; a killed run leaves no ``track.h5``
 and simply runs again.
 """
@@ -70,6 +71,7 @@ class RefineTask:
     chamfer_config: chamfer.ChamferConfig
     config: track3d.TrackConfig
     stance: track3d.Stance | None = None
+    n_iter: int | None = None        # LM iterations (None: config.refine_iter)
 
     def __call__(self, poses: np.ndarray, feats: list) -> np.ndarray:
         prior = None if self.stance is None else partial(track3d.stance_residuals,
@@ -77,18 +79,20 @@ class RefineTask:
         sigmas = fit2d.prior_sigmas(self.config.refine_root_m)
         return np.stack([fit2d.refine_to_image(Y[None], self.camera, f, self.chamfer_config,
                                                self.config.refine_sigma_px,
-                                               self.config.refine_iter, sigmas,
+                                               self.n_iter or self.config.refine_iter,
+                                               sigmas,
                                                prior_residuals=prior)[0]
                          for Y, f in zip(poses, feats)])
 
 
 def refine_poses(poses: np.ndarray, camera, feats: list, chamfer_config, config, jobs: int,
-                 progress: bool, stance: track3d.Stance | None = None) -> np.ndarray:
+                 progress: bool, stance: track3d.Stance | None = None,
+                 n_iter: int | None = None) -> np.ndarray:
     """Each tracked pose (T, 47) fitted to its frame's silhouette and edges, with the
     smoothed pose as the prior mean (:func:`stages.fit2d.refine_to_image`), and the
     :func:`stages.track3d.stance_residuals` as a prior when ``stance`` is given."""
     chunks = chunks_of(range(len(poses)), 8)
-    results = map_tasks(RefineTask(camera, chamfer_config, config, stance),
+    results = map_tasks(RefineTask(camera, chamfer_config, config, stance, n_iter),
                         [(poses[c], [feats[t] for t in c]) for c in chunks], jobs, progress,
                         "track: refine", [len(c) for c in chunks])
     return track3d.normalise_pose(np.concatenate(list(results)))
@@ -155,6 +159,7 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     expected, samples, moe_hash = read_moe(run_dir)
     check_frame_count(run_dir / "moe.h5", len(expected), info)
     rates = artifacts.load_temporal_rates(model_path)
+    heading = read_heading(model_path) if config.heading else None
     fps = info.fps or DEFAULT_FPS
     cfg = {"track": dataclasses.asdict(config), "chamfer": dataclasses.asdict(chamfer_config),
            "fps": fps}
@@ -199,17 +204,87 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     for k, r in enumerate(runs):
         r.pose, r.log_likelihood = poses[:, k], ll[:, k]
     path = track3d.combine_runs(poses, ll, config.motion_m_per_s / fps)
+    if heading is not None:
+        runs, smoothed, path = resolve_depth_mirror(runs, smoothed, path, heading, camera,
+                                                    feats, person, loglik, chamfer_config,
+                                                    config, fps, jobs, progress, stance)
     res = track3d.pick_path(runs, path)
     write_track(out, res, cfg, inputs, fps, smoothed[np.arange(len(path)), path], path)
     return {"out": str(out), "frames": len(expected), "cached": False}
+
+
+def read_heading(model_path: Path) -> track3d.Heading:
+    """The model's :class:`stages.track3d.Heading`; refuses one learned on another
+    velocity time scale."""
+    speed, sigma, smooth_s = artifacts.load_heading(model_path)
+    if not np.isclose(smooth_s, track3d.HEADING_SMOOTH_S):
+        raise InputError(f"{model_path}: heading model made with a velocity time scale of "
+                         f"{smooth_s} s (this version: {track3d.HEADING_SMOOTH_S} s); "
+                         f"retrain it with `monopose train-moe`")
+    return track3d.Heading(speed, sigma)
+
+
+def resolve_depth_mirror(runs: list, smoothed: np.ndarray, path: np.ndarray,
+                         heading: track3d.Heading, camera, feats: list, person: np.ndarray,
+                         loglik: FrameLikelihood, chamfer_config, config, fps: float,
+                         jobs: int, progress: bool, stance) -> tuple[list, np.ndarray,
+                                                                     np.ndarray]:
+    """The combination again, with the depth mirror of every candidate as one more
+    candidate and the heading prior on all of them.
+
+    A pose and its depth mirror (:func:`stages.track3d.depth_mirror`) explain the image
+    alike, so a run may settle on either; they face opposite ways along the viewing
+    ray, and the combined track's pelvis velocity, measured over ``HEADING_SMOOTH_S``,
+    tells which one moves the way it faces (:class:`stages.track3d.Heading`). Each
+    mirror, nearly fitted already, gets ``config.mirror_refine_iter`` more iterations
+    of the fit to its image (perspective makes the mirror image differ a little).
+    The combination then maximises
+
+        sum_t [log phi(I_t | Y_t) + log p(v_t | f(Y_t))] - jump costs.
+
+    Returns the runs (K mirrors appended), the smoothed poses (T, 2K, 47) and the new
+    path (T,).
+    """
+    T, K = smoothed.shape[:2]
+    poses = np.stack([r.pose for r in runs], 1)                          # (T, K, 47)
+    flat = np.swapaxes(poses, 0, 1).reshape(K * T, -1)                   # run by run
+    start = track3d.normalise_pose(track3d.depth_mirror(flat, camera.centre))
+    fitted = start
+    if config.mirror_refine_iter > 0:
+        fitted = refine_poses(start, camera, feats * K, chamfer_config, config, jobs,
+                              progress, stance, config.mirror_refine_iter)
+    fitted = fitted.reshape(K, T, -1).swapaxes(0, 1)
+    fitted = np.where(person[:, None, None], fitted, start.reshape(K, T, -1).swapaxes(0, 1))
+    fitted_ll = np.stack([loglik(t, fitted[t]) for t in range(T)])      # (T, K)
+    mirrors = []
+    for k, r in enumerate(runs):
+        shape = r.particles.shape                                        # (T, N, 47)
+        particles = track3d.depth_mirror(r.particles.reshape(-1, shape[-1]),
+                                         camera.centre).reshape(shape)
+        mirrors.append(track3d.TrackResult(pose=fitted[:, k], particles=particles,
+                                           weights=r.weights,
+                                           log_likelihood=fitted_ll[:, k]))
+    runs = runs + mirrors
+    poses = np.concatenate([poses, fitted], 1)                           # (T, 2K, 47)
+    ll = np.stack([r.log_likelihood for r in runs], 1)
+    pelvis = poses[np.arange(T), path, :3]
+    ray = (pelvis - camera.centre)[:, [0, 2]]
+    ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
+    prior = heading.log_prior(poses, track3d.pelvis_velocity(pelvis, fps), ray,
+                              config.heading_depth_noise,
+                              track3d.velocity_noise(pelvis, fps))
+    smoothed = np.concatenate([smoothed, track3d.normalise_pose(track3d.depth_mirror(
+        smoothed.reshape(T * K, -1), camera.centre)).reshape(T, K, -1)], 1)
+    return runs, smoothed, track3d.combine_runs(poses, ll + prior, config.motion_m_per_s / fps)
 
 
 def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
                 fps: float, smoothed: np.ndarray, run: np.ndarray) -> None:
     """The FORMATS.md tracking artifact, written atomically: ``pose`` and ``markers3d``
     are the reported (refined) poses, ``smoothed/pose`` the belief means before the
-    image fit, ``smoothed/run`` which smoother run each frame took (``track.restarts``
-    itself: the MoE expected pose, ``track.moe_candidate``)."""
+    image fit, ``smoothed/run`` which candidate each frame took: 0 … R - 1 the smoother
+    runs (R = ``track.restarts``), R the MoE expected pose (``track.moe_candidate``),
+    K + k the depth mirror of candidate k (``track.heading``; K candidates before)."""
     markers = forward_kinematics(res.pose).markers * 1e3
     with artifacts.atomic_h5(out) as f:
         artifacts.stamp(f, STAGE, cfg, inputs)

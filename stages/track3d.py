@@ -27,10 +27,12 @@ from dataclasses import dataclass
 from typing import Callable, Sequence
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from . import nbp
 from .body import quaternion as quat
-from .body.skeleton import MARKER_INDEX, Y_DIM, forward_kinematics, lowest_ankle
+from .body.skeleton import (GAMMA, JOINTS, MARKER_INDEX, MIRROR_JOINTS, Y_DIM,
+                            forward_kinematics, lowest_ankle, theta_slice)
 
 N_QUATS = (Y_DIM - 3) // 4          # Gamma and the 10 joints
 
@@ -53,6 +55,11 @@ class TrackConfig:
     motion_m_per_s: float = 12.0    # combine_runs' tolerance of a marker's jump between
                                     # frames (sigma = this / fps; chosen on the train
                                     # renders from 3, 6, 12 and 30 m/s)
+    heading: bool = True            # the facing-follows-motion prior and the depth-mirrored
+                                    # candidates in the combination (see Heading)
+    heading_depth_noise: float = 0.1  # the track's velocity noise along the viewing ray
+                                    # (m/s; train renders: rms 0.04-0.10)
+    mirror_refine_iter: int = 3     # LM iterations fitting each mirrored candidate
     outlier_weight: float = 0.0     # weight of psi^T's broad component (0: the paper's)
     outlier_scale: float = 10.0     # its standard deviations, in units of Sigma_T's
     refine_iter: int = 10           # LM iterations fitting each tracked pose to its image
@@ -197,6 +204,134 @@ def stance_log_prior(Y: np.ndarray, stance: Stance) -> np.ndarray:
     """log p(stance | Y) = -||r||^2 / 2 (up to a constant), shape (N,)."""
     r = stance_residuals(Y, stance)
     return -0.5 * np.sum(r * r, axis=1)
+
+
+# ------------------------------------------------------------------ heading
+#: The time scale (s) over which the pelvis velocity is measured, in training and in
+#: tracking alike (a Gaussian derivative of this standard deviation).
+HEADING_SMOOTH_S = 0.5
+
+
+def facing(Y: np.ndarray) -> np.ndarray:
+    """The body's horizontal facing direction, unit vectors (..., 2) in the world (x, z)
+    plane: the root's local +x axis (the way the feet point) rotated by Gamma."""
+    fwd = quat.to_matrix(Y[..., GAMMA])[..., [0, 2], 0]
+    return fwd / np.maximum(np.linalg.norm(fwd, axis=-1, keepdims=True), 1e-9)
+
+
+def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:
+    """A Gaussian filter along axis 0 of x (T, D), the ends padded by point reflection
+    (2 x_0 - x_k) so that a steady motion stays steady there."""
+    n = min(int(4 * sigma) + 1, len(x) - 1)
+    if n < 1:
+        return x
+    padded = np.concatenate([2 * x[:1] - x[n:0:-1], x, 2 * x[-1:] - x[-2:-n - 2:-1]])
+    return gaussian_filter1d(padded, sigma, axis=0, mode="nearest")[n:-n]
+
+
+def _rate(x: np.ndarray, sigma: float) -> np.ndarray:
+    """The rate of change per frame (T, D) of x (T, D), smoothed by a Gaussian of
+    sigma frames (exact for a steady motion)."""
+    if len(x) < 2:
+        return np.zeros_like(x)
+    return np.gradient(_smooth(x, sigma), axis=0)
+
+
+def pelvis_velocity(pelvis: np.ndarray, fps: float) -> np.ndarray:
+    """Horizontal pelvis velocity (T, 2) in m/s from world positions (T, 3), measured
+    over a Gaussian of ``HEADING_SMOOTH_S`` seconds."""
+    return _rate(pelvis[:, [0, 2]], HEADING_SMOOTH_S * fps) * fps
+
+
+@dataclass(frozen=True)
+class Heading:
+    """How an action's body moves relative to the way it faces, learned from the train
+    clips: the horizontal pelvis velocity is
+
+        v = s f + e,  e ~ N(0, sigma^2 I_2)
+
+    with f the unit facing direction, s the mean forward speed (m/s) and sigma the
+    spread (m/s). Walkers move the way they face (s ~ 0.8, sigma ~ 0.15); dancers
+    hardly (s ~ 0.1, sigma ~ 0.6), and the prior fades by itself.
+
+    It is what tells a pose from its depth mirror (:func:`depth_mirror`): the two
+    project alike, but face opposite ways along the viewing ray.
+    """
+
+    speed: float
+    sigma: float
+
+    def log_prior(self, Y: np.ndarray, velocity: np.ndarray, ray: np.ndarray,
+                  depth_noise: float, noise: float) -> np.ndarray:
+        """log p(v | f(Y)) up to a term free of Y, with the measured velocity's own
+        noise added: along the viewing ray (a monocular track's depth wanders) and
+        across it,
+
+            log N(v; s f, Sigma_t),  Sigma_t = sigma^2 I + depth_noise^2 r r^T
+                                               + noise^2 (I - r r^T)
+            = s f^T Sigma_t^-1 v - s^2 f^T Sigma_t^-1 f / 2 + const.
+
+        Parameters
+        ----------
+        Y : ndarray of shape (T, K, 47)    candidate poses
+        velocity : ndarray of shape (T, 2) the track's measured pelvis velocity (m/s)
+        ray : ndarray of shape (T, 2)      horizontal unit viewing ray at the pelvis
+        depth_noise, noise : float         the velocity's noise along / across it (m/s)
+        """
+        f = facing(Y)                                                   # (T, K, 2)
+        across = np.stack([-ray[:, 1], ray[:, 0]], axis=1)
+        inv_along = 1.0 / (self.sigma ** 2 + depth_noise ** 2)
+        inv_across = 1.0 / (self.sigma ** 2 + noise ** 2)
+        f_al, f_ac = np.einsum("tkc,tc->tk", f, ray), np.einsum("tkc,tc->tk", f, across)
+        v_al, v_ac = np.sum(velocity * ray, 1)[:, None], np.sum(velocity * across, 1)[:, None]
+        s = self.speed
+        return (s * (f_al * v_al * inv_along + f_ac * v_ac * inv_across)
+                - 0.5 * s * s * (f_al ** 2 * inv_along + f_ac ** 2 * inv_across))
+
+
+def heading_model(clips: Sequence[np.ndarray], fps: Sequence[float]) -> Heading:
+    """:class:`Heading` fitted to train clips (T_k, 47) by maximum likelihood:
+    s = mean(f . v), sigma^2 = mean(|v - s f|^2) / 2."""
+    f = np.concatenate([facing(Y) for Y in clips])
+    v = np.concatenate([pelvis_velocity(Y[:, :3], r) for Y, r in zip(clips, fps)])
+    s = float(np.mean(np.sum(f * v, axis=1)))
+    sigma = float(np.sqrt(np.mean(np.sum((v - s * f) ** 2, axis=1)) / 2))
+    return Heading(s, max(sigma, 1e-3))
+
+
+def velocity_noise(pelvis: np.ndarray, fps: float) -> float:
+    """The noise (m/s, per axis) of :func:`pelvis_velocity` on a tracked trajectory
+    (T, 3): the residual about the smoothed trajectory taken as white noise per frame,
+    passed through the same Gaussian derivative."""
+    sigma = HEADING_SMOOTH_S * fps
+    p = pelvis[:, [0, 2]]
+    r = p - _smooth(p, sigma)
+    impulse = np.zeros((2 * int(8 * sigma) + 3, 1))
+    impulse[len(impulse) // 2] = 1.0
+    gain = np.sqrt(np.sum(_rate(impulse, sigma) ** 2)) * fps       # white noise's rate
+    return float(np.sqrt(np.mean(r * r)) * gain)
+
+
+def depth_mirror(Y: np.ndarray, camera_centre: np.ndarray) -> np.ndarray:
+    """Poses (N, 47) reflected across the plane through their pelvis normal to the
+    viewing ray, with left and right relabelled: valid poses that project almost as
+    the originals (exactly under orthography) but face the other way along the ray.
+
+    With n the ray's unit direction, M_n = I - 2 n n^T and M_z = diag(1, 1, -1) the
+    skeleton's own left-right reflection, the root rotation becomes M_n Gamma M_z
+    and each joint the reflection M_z theta M_z of its mirror joint (as in
+    :func:`stages.body.skeleton.mirror_pose`); the pelvis stays.
+    """
+    Y = np.asarray(Y, float)
+    n = Y[:, :3] - np.asarray(camera_centre, float)
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    M_n = np.eye(3) - 2 * n[:, :, None] * n[:, None, :]
+    out = Y.copy()
+    out[:, GAMMA] = quat.from_matrix(M_n @ quat.to_matrix(Y[:, GAMMA]) @ np.diag([1, 1, -1.0]))
+    flip = np.array([1.0, -1.0, -1.0, 1.0])
+    for j, m in zip(JOINTS, MIRROR_JOINTS):
+        out[:, theta_slice(m)] = Y[:, theta_slice(j)] * flip
+    return out
 
 
 # ------------------------------------------------------------------ smoothing

@@ -103,6 +103,8 @@ def fx(tmp_path_factory):
     # models: of the wrong kind, of another schema version, not HDF5 at all
     _stamped(d / "limbs.h5", "train-limbs", attrs={"kind": "limb-model"})
     _stamped(d / "moe_model.h5", "train-moe", attrs={"kind": "pose-predictor"})
+    _stamped(d / "moe_no_heading.h5", "train-moe", {"temporal_rates": np.ones(47)},
+             attrs={"kind": "pose-predictor"})
     _stamped(d / "limbs_v99.h5", "train-limbs", attrs={"kind": "limb-model"}, version=99)
     (d / "notes.h5").write_text("a text file, not a model\n")
     # run folders, each with just the inputs its stage reads
@@ -193,6 +195,8 @@ CASES = [
     ("config unknown key", "track {d}/run_track --model {d}/moe_model.h5 "
      "--config {d}/unknown_key.toml", ["unknown_key.toml", "track.n_particle"],
      ["{d}/run_track/track.h5"]),
+    ("model without a heading model", "track {d}/run_track --model {d}/moe_no_heading.h5",
+     ["moe_no_heading.h5", "heading", "train-moe"], ["{d}/run_track/track.h5"]),
     ("config out of range", "track {d}/run_track --model {d}/moe_model.h5 "
      "--config {d}/out_of_range.toml", ["out_of_range.toml", "track.n_particles"],
      ["{d}/run_track/track.h5"]),

@@ -255,3 +255,107 @@ def test_combining_runs_is_the_best_path_by_brute_force():
                                 for k in range(K)], path)
     np.testing.assert_array_equal(picked.pose, poses[np.arange(T), path])
     np.testing.assert_array_equal(picked.log_likelihood, ll[np.arange(T), path])
+
+
+# ------------------------------------------------------------ heading and mirrors
+def _walk_in_view(clip_name: str = "walker/turn_left0"):
+    """A train clip's poses and a camera 5 m off, looking across the walk at 45 deg."""
+    from stages.body.camera import look_at
+    Y = mocap.read_clip(mocap.clip_path(clip_name)).Y
+    mid = Y[len(Y) // 2, :3]
+    heading = track3d.facing(Y[len(Y) // 2])
+    side = np.array([-heading[1], heading[0]])
+    d = (heading + side) / np.sqrt(2) * 5.0                 # ahead and to one side
+    eye = np.array([mid[0] + d[0], 1.7, mid[2] + d[1]])
+    return Y, look_at(eye, mid)
+
+
+def test_depth_mirror_reflects_the_markers_across_the_ray_plane():
+    from stages.body.skeleton import MARKER_MIRROR, forward_kinematics
+    Y, cam = _walk_in_view()
+    Y = Y[::7]
+    Ym = track3d.depth_mirror(Y, cam.centre)
+    M, Mm = forward_kinematics(Y).markers, forward_kinematics(Ym).markers
+    n = Y[:, :3] - cam.centre
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    reflected = M - 2 * np.sum((M - Y[:, None, :3]) * n[:, None], -1, keepdims=True) * n[:, None]
+    np.testing.assert_allclose(Mm, reflected[:, list(MARKER_MIRROR)], atol=1e-9)
+    np.testing.assert_allclose(np.linalg.norm(quat.normalise(Ym[:, 3:7]), axis=1), 1.0)
+    # its own inverse, and the image nearly the same (labels exchanged)
+    back = forward_kinematics(track3d.depth_mirror(Ym, cam.centre)).markers
+    np.testing.assert_allclose(back, M, atol=1e-9)
+    px = np.linalg.norm(cam.project(Mm) - cam.project(M)[:, list(MARKER_MIRROR)], axis=-1)
+    # perspective only: a point x off the ray and d off the plane moves ~ f x 2d / Z^2
+    assert px.max() < 600 * 0.5 * 2 * 0.5 / 5.0 ** 2 and px.mean() < 3.0
+    # it faces the other way along the ray
+    ray = n[:, [0, 2]] / np.linalg.norm(n[:, [0, 2]], axis=1, keepdims=True)
+    f, fm = track3d.facing(Y), track3d.facing(Ym)
+    assert np.all(np.sign(np.sum(f * ray, 1)) == -np.sign(np.sum(fm * ray, 1)))
+
+
+def test_heading_model_of_known_motions():
+    # two clips walking straight at 1.2 m/s forward plus 0.3 m/s sideways, two headings:
+    # s = mean(f . v) = 1.2, sigma^2 = mean |v - s f|^2 / 2 = 0.3^2 / 2
+    clips = []
+    for angle in (0.3, 2.0):
+        Y = np.zeros((60, 47))
+        Y[:, 3:] = np.tile([1.0, 0, 0, 0], 11)
+        Y[:, 3:7] = quat.from_rotation(Rotation.from_rotvec([0, angle, 0]))
+        f = track3d.facing(Y[0])
+        v = 1.2 * f + 0.3 * np.array([-f[1], f[0]])
+        t = np.arange(60) / 30.0
+        Y[:, 0], Y[:, 2] = v[0] * t, v[1] * t
+        clips.append(Y)
+    h = track3d.heading_model(clips, [30.0, 30.0])
+    assert h.speed == pytest.approx(1.2, rel=1e-6)
+    assert h.sigma == pytest.approx(0.3 / np.sqrt(2), rel=1e-6)
+
+
+def test_heading_prior_is_the_gaussian_density_of_the_velocity():
+    from scipy.stats import multivariate_normal
+    rng = np.random.default_rng(4)
+    T, K = 4, 5
+    Y = np.zeros((T, K, 47))
+    Y[..., 3:] = np.tile([1.0, 0, 0, 0], 11)
+    Y[..., 3:7] = quat.from_rotation(Rotation.from_rotvec(
+        rng.normal(0, [0.2, 2.0, 0.2], (T * K, 3)))).reshape(T, K, 4)
+    v = rng.normal(0, 1, (T, 2))
+    ray = rng.normal(0, 1, (T, 2))
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    h = track3d.Heading(0.8, 0.15)
+    prior = h.log_prior(Y, v, ray, depth_noise=0.3, noise=0.05)
+    for t in range(T):
+        r = ray[t][:, None]
+        cov = 0.15 ** 2 * np.eye(2) + 0.3 ** 2 * r @ r.T + 0.05 ** 2 * (np.eye(2) - r @ r.T)
+        dens = [multivariate_normal(0.8 * track3d.facing(Y[t, k]), cov).logpdf(v[t])
+                for k in range(K)]
+        np.testing.assert_allclose(prior[t] - prior[t, 0], np.array(dens) - dens[0],
+                                   atol=1e-9)
+
+
+def test_velocity_noise_of_a_noisy_steady_walk():
+    rng = np.random.default_rng(5)
+    T, fps, sd = 3000, 30.0, 0.05
+    p = np.zeros((T, 3))
+    p[:, 0] = 1.0 * np.arange(T) / fps                         # 1 m/s along x
+    v_true = track3d.pelvis_velocity(p, fps)
+    np.testing.assert_allclose(v_true, [[1.0, 0.0]] * T, atol=1e-9)   # ends stay steady
+    noisy = p + rng.normal(0, sd, p.shape)
+    err = track3d.pelvis_velocity(noisy, fps) - v_true
+    measured = np.sqrt(np.mean(err[100:-100] ** 2))
+    assert track3d.velocity_noise(noisy, fps) == pytest.approx(measured, rel=0.15)
+
+
+def test_heading_prior_tells_the_walker_from_its_depth_mirror():
+    Y, cam = _walk_in_view()
+    T = len(Y)
+    mirrored = track3d.depth_mirror(Y, cam.centre)
+    swap = np.random.default_rng(6).random(T) < 0.5         # the candidates in either order
+    poses = np.stack([np.where(swap[:, None], mirrored, Y),
+                      np.where(swap[:, None], Y, mirrored)], 1)
+    ray = (Y[:, :3] - cam.centre)[:, [0, 2]]
+    ray /= np.linalg.norm(ray, axis=1, keepdims=True)
+    h = track3d.Heading(0.76, 0.14)
+    prior = h.log_prior(poses, track3d.pelvis_velocity(Y[:, :3], 30.0), ray, 0.1, 0.0)
+    path = track3d.combine_runs(poses, prior, 0.4)          # the image can't tell them
+    np.testing.assert_array_equal(path, swap.astype(int))   # the walker every frame
