@@ -3,10 +3,10 @@
 
 The per-frame image features (silhouette and edge distance maps) are computed in
 parallel, then the runs of the chain smoother over the batch (one per worker), then
-the fit of every run's poses to their frames, their combination, and the depth
-mirrors' fit and the combination again under the heading prior. The artifact is written atomically and
-reused when its config and inputs are unchanged; a killed run leaves no ``track.h5``
-and simply runs again.
+the fit of every run's poses to their frames, their combination, the depth mirrors'
+fit and the combination again under the heading prior, and the combined track's
+smoothing over time. The artifact is written atomically and reused when its config
+and inputs are unchanged; a killed run leaves no ``track.h5`` and simply runs again.
 """
 from __future__ import annotations
 
@@ -65,7 +65,7 @@ def frame_features(video: Path, background: np.ndarray, n_frames: int,
 
 @dataclass
 class RefineTask:
-    """Fit a chunk of tracked poses to their frames (runs in a worker)."""
+    """Fit the candidate poses of a chunk of frames to their frames (runs in a worker)."""
 
     camera: object
     chamfer_config: chamfer.ChamferConfig
@@ -74,24 +74,25 @@ class RefineTask:
     n_iter: int | None = None        # LM iterations (None: config.refine_iter)
 
     def __call__(self, poses: np.ndarray, feats: list) -> np.ndarray:
+        """poses (n, K, 47) of n frames -> (n, K, 47); a frame's K candidates are
+        fitted together (independent problems in one batch)."""
         prior = None if self.stance is None else partial(track3d.stance_residuals,
                                                          stance=self.stance)
         sigmas = fit2d.prior_sigmas(self.config.refine_root_m)
-        return np.stack([fit2d.refine_to_image(Y[None], self.camera, f, self.chamfer_config,
+        return np.stack([fit2d.refine_to_image(Y, self.camera, f, self.chamfer_config,
                                                self.config.refine_sigma_px,
                                                self.n_iter or self.config.refine_iter,
-                                               sigmas,
-                                               prior_residuals=prior)[0]
+                                               sigmas, prior_residuals=prior)
                          for Y, f in zip(poses, feats)])
 
 
 def refine_poses(poses: np.ndarray, camera, feats: list, chamfer_config, config, jobs: int,
                  progress: bool, stance: track3d.Stance | None = None,
                  n_iter: int | None = None) -> np.ndarray:
-    """Each tracked pose (T, 47) fitted to its frame's silhouette and edges, with the
-    smoothed pose as the prior mean (:func:`stages.fit2d.refine_to_image`), and the
+    """Each frame's candidate poses (T, K, 47) fitted to its silhouette and edges, with
+    the starting pose as the prior mean (:func:`stages.fit2d.refine_to_image`), and the
     :func:`stages.track3d.stance_residuals` as a prior when ``stance`` is given."""
-    chunks = chunks_of(range(len(poses)), 8)
+    chunks = chunks_of(range(len(poses)), 4)
     results = map_tasks(RefineTask(camera, chamfer_config, config, stance, n_iter),
                         [(poses[c], [feats[t] for t in c]) for c in chunks], jobs, progress,
                         "track: refine", [len(c) for c in chunks])
@@ -195,10 +196,8 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     smoothed = np.stack([r.pose for r in runs], 1)                     # (T, K, 47)
     poses = smoothed
     if config.refine_iter > 0:
-        T, K = smoothed.shape[:2]
-        flat = np.swapaxes(smoothed, 0, 1).reshape(K * T, -1)          # run by run
-        refined = refine_poses(flat, camera, feats * K, chamfer_config, config, jobs,
-                               progress, stance).reshape(K, T, -1).swapaxes(0, 1)
+        refined = refine_poses(smoothed, camera, feats, chamfer_config, config, jobs,
+                               progress, stance)
         poses = np.where(person[:, None, None], refined, smoothed)
     ll = np.stack([loglik(t, poses[t]) for t in range(len(poses))])   # (T, K)
     for k, r in enumerate(runs):
@@ -209,6 +208,10 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
                                                     feats, person, loglik, chamfer_config,
                                                     config, fps, jobs, progress, stance)
     res = track3d.pick_path(runs, path)
+    if config.smooth_s > 0:
+        res.pose = track3d.smooth_track(res.pose, fps, config.smooth_s)
+        res.log_likelihood = np.array([loglik(t, res.pose[t:t + 1])[0]
+                                       for t in range(len(res.pose))])
     write_track(out, res, cfg, inputs, fps, smoothed[np.arange(len(path)), path], path)
     return {"out": str(out), "frames": len(expected), "cached": False}
 
@@ -247,14 +250,13 @@ def resolve_depth_mirror(runs: list, smoothed: np.ndarray, path: np.ndarray,
     """
     T, K = smoothed.shape[:2]
     poses = np.stack([r.pose for r in runs], 1)                          # (T, K, 47)
-    flat = np.swapaxes(poses, 0, 1).reshape(K * T, -1)                   # run by run
-    start = track3d.normalise_pose(track3d.depth_mirror(flat, camera.centre))
+    start = track3d.normalise_pose(track3d.depth_mirror(poses.reshape(T * K, -1),
+                                                        camera.centre)).reshape(T, K, -1)
     fitted = start
     if config.mirror_refine_iter > 0:
-        fitted = refine_poses(start, camera, feats * K, chamfer_config, config, jobs,
-                              progress, stance, config.mirror_refine_iter)
-    fitted = fitted.reshape(K, T, -1).swapaxes(0, 1)
-    fitted = np.where(person[:, None, None], fitted, start.reshape(K, T, -1).swapaxes(0, 1))
+        fitted = refine_poses(start, camera, feats, chamfer_config, config, jobs, progress,
+                              stance, config.mirror_refine_iter)
+        fitted = np.where(person[:, None, None], fitted, start)
     fitted_ll = np.stack([loglik(t, fitted[t]) for t in range(T)])      # (T, K)
     mirrors = []
     for k, r in enumerate(runs):

@@ -60,6 +60,8 @@ class TrackConfig:
     heading_depth_noise: float = 0.1  # the track's velocity noise along the viewing ray
                                     # (m/s; train renders: rms 0.04-0.10)
     mirror_refine_iter: int = 3     # LM iterations fitting each mirrored candidate
+    smooth_s: float = 0.1           # the reported track's Gaussian smoothing over time (s;
+                                    # 0: off; chosen on the train renders)
     outlier_weight: float = 0.0     # weight of psi^T's broad component (0: the paper's)
     outlier_scale: float = 10.0     # its standard deviations, in units of Sigma_T's
     refine_iter: int = 10           # LM iterations fitting each tracked pose to its image
@@ -464,6 +466,21 @@ def combine_runs(poses: np.ndarray, log_likelihood: np.ndarray,
     M = forward_kinematics(poses.reshape(T * K, -1)).markers.reshape(T, K, -1)
     jump = np.sum((M[:-1, :, None] - M[1:, None]) ** 2, axis=-1)      # (T-1, K from, K to)
     return nbp.viterbi(log_likelihood, -jump / (2 * motion_sigma_m ** 2))
+
+
+def smooth_track(Y: np.ndarray, fps: float, smooth_s: float) -> np.ndarray:
+    """The reported poses (T, 47) smoothed over time by a Gaussian of ``smooth_s``
+    seconds, coordinate by coordinate, the quaternions on a time-continuous hemisphere
+    and renormalised.
+
+    Each frame's pose is fitted to its own image and picked from several candidates,
+    which leaves a jitter (in depth above all) far faster than a body moves; psi^T
+    says as much. The ends are padded by point reflection, so a steady motion stays
+    steady there.
+    """
+    if smooth_s <= 0 or len(Y) < 3:
+        return np.asarray(Y, float)
+    return normalise_pose(_smooth(continuous_reference(Y), smooth_s * fps))
 
 
 def pick_path(runs: list[TrackResult], path: np.ndarray) -> TrackResult:

@@ -359,3 +359,41 @@ def test_heading_prior_tells_the_walker_from_its_depth_mirror():
     prior = h.log_prior(poses, track3d.pelvis_velocity(Y[:, :3], 30.0), ray, 0.1, 0.0)
     path = track3d.combine_runs(poses, prior, 0.4)          # the image can't tell them
     np.testing.assert_array_equal(path, swap.astype(int))   # the walker every frame
+
+
+def test_smoothing_keeps_a_steady_motion_and_removes_jitter():
+    from stages.body.skeleton import forward_kinematics
+    T, fps = 40, 30.0
+    Y = np.zeros((T, 47))
+    Y[:, 3:] = np.tile([1.0, 0, 0, 0], 11)
+    Y[:, 0] = 1.2 * np.arange(T) / fps                        # walking along x
+    Y[:, 3:7] = quat.from_rotation(Rotation.from_rotvec([0, 0.4, 0]))
+    flipped = Y.copy()
+    flipped[5:9, 3:7] *= -1                                   # the same rotations
+    smooth = track3d.smooth_track(flipped, fps, 0.1)
+    np.testing.assert_allclose(forward_kinematics(smooth).markers,
+                               forward_kinematics(Y).markers, atol=1e-9)
+    noisy = Y.copy()
+    noisy[:, :3] += np.random.default_rng(7).normal(0, 0.05, (T, 3))
+    err = lambda Z: np.sqrt(np.mean((Z[:, :3] - Y[:, :3]) ** 2))
+    assert err(track3d.smooth_track(noisy, fps, 0.1)) < 0.6 * err(noisy)
+    np.testing.assert_array_equal(track3d.smooth_track(noisy, fps, 0.0), noisy)
+
+
+def test_segment_distance_against_dense_sampling_of_the_trapezoid_axis():
+    rng = np.random.default_rng(8)
+    N, K, P = 3, 40, 4
+    points = rng.uniform(0, 100, (N, K, 2))
+    ends = rng.uniform(0, 100, (N, P, 2, 2))
+    ends[0, 0, 1] = ends[0, 0, 0]                             # a part seen end-on
+    radii = rng.uniform(1, 10, (N, P, 2))
+    got = chamfer.segment_distance(points, ends, radii)
+    t = np.linspace(0, 1, 20001)                              # the axis, densely
+    axis = ends[:, :, None, 0] + t[:, None] * (ends[:, :, None, 1] - ends[:, :, None, 0])
+    r = radii[..., :1] + t * (radii[..., 1:] - radii[..., :1])          # (N, P, S)
+    for n in range(N):
+        for k in range(K):
+            d = np.linalg.norm(points[n, k, None, None] - axis[n], axis=-1)  # (P, S)
+            closest = np.argmin(d, axis=1)
+            want = d[np.arange(P), closest] - r[n, np.arange(P), closest]
+            np.testing.assert_allclose(got[n, k], want, atol=0.02)
