@@ -153,13 +153,15 @@ def segment_distance(points: np.ndarray, ends: np.ndarray, radii: np.ndarray
     -------
     ndarray of shape (N, K, P): |q - closest axis point| - r(t).
     """
-    a, b = ends[:, None, :, 0], ends[:, None, :, 1]                    # (N, 1, P, 2)
-    d = b - a
-    q = points[:, :, None, :]                                          # (N, K, 1, 2)
-    t = np.clip(np.sum((q - a) * d, -1) / np.maximum(np.sum(d * d, -1), 1e-9), 0, 1)
-    closest = a + t[..., None] * d
-    r = radii[:, None, :, 0] + t * (radii[:, None, :, 1] - radii[:, None, :, 0])
-    return np.linalg.norm(q - closest, axis=-1) - r
+    # x and y apart: reductions over a last axis of length 2 are slow in numpy
+    ax, ay = ends[:, None, :, 0, 0], ends[:, None, :, 0, 1]            # (N, 1, P)
+    dx, dy = ends[:, None, :, 1, 0] - ax, ends[:, None, :, 1, 1] - ay
+    qx, qy = points[:, :, None, 0] - ax, points[:, :, None, 1] - ay    # (N, K, P)
+    t = np.clip((qx * dx + qy * dy) / np.maximum(dx * dx + dy * dy, 1e-9), 0, 1)
+    ex, ey = qx - t * dx, qy - t * dy                                  # q - closest
+    r0 = radii[:, None, :, 0]
+    r = r0 + t * (radii[:, None, :, 1] - r0)
+    return np.sqrt(ex * ex + ey * ey) - r
 
 
 def _lookup(image: np.ndarray, pts: np.ndarray, outside: float) -> np.ndarray:
