@@ -206,6 +206,7 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.track.heading_depth_noise >= 0, "track.heading_depth_noise", "must be >= 0"),
         (cfg.track.mirror_refine_iter >= 0, "track.mirror_refine_iter", "must be >= 0"),
         (cfg.track.smooth_s >= 0, "track.smooth_s", "must be >= 0"),
+        (cfg.track.refit_root_m >= 0, "track.refit_root_m", "must be >= 0"),
         (0 <= cfg.track.outlier_weight < 1, "track.outlier_weight", "must be within 0..1"),
         (cfg.track.outlier_scale >= 1, "track.outlier_scale", "must be >= 1"),
         (cfg.track.refine_sigma_px > 0, "track.refine_sigma_px", "must be > 0"),

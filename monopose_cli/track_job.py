@@ -5,7 +5,7 @@ The per-frame image features (silhouette and edge distance maps) are computed in
 parallel, then the runs of the chain smoother over the batch (one per worker), then
 the fit of every run's poses to their frames, their combination, the depth mirrors'
 fit and the combination again under the heading prior, and the combined track's
-smoothing over time. The artifact is written atomically and reused when its config
+smoothing over time (with one more fit to the images between two smoothings). The artifact is written atomically and reused when its config
 and inputs are unchanged; a killed run leaves no ``track.h5`` and simply runs again.
 """
 from __future__ import annotations
@@ -72,13 +72,14 @@ class RefineTask:
     config: track3d.TrackConfig
     stance: track3d.Stance | None = None
     n_iter: int | None = None        # LM iterations (None: config.refine_iter)
+    root_m: float | None = None      # root prior std, m (None: config.refine_root_m)
 
     def __call__(self, poses: np.ndarray, feats: list) -> np.ndarray:
         """poses (n, K, 47) of n frames -> (n, K, 47); a frame's K candidates are
         fitted together (independent problems in one batch)."""
         prior = None if self.stance is None else partial(track3d.stance_residuals,
                                                          stance=self.stance)
-        sigmas = fit2d.prior_sigmas(self.config.refine_root_m)
+        sigmas = fit2d.prior_sigmas(self.root_m or self.config.refine_root_m)
         return np.stack([fit2d.refine_to_image(Y, self.camera, f, self.chamfer_config,
                                                self.config.refine_sigma_px,
                                                self.n_iter or self.config.refine_iter,
@@ -88,12 +89,12 @@ class RefineTask:
 
 def refine_poses(poses: np.ndarray, camera, feats: list, chamfer_config, config, jobs: int,
                  progress: bool, stance: track3d.Stance | None = None,
-                 n_iter: int | None = None) -> np.ndarray:
+                 n_iter: int | None = None, root_m: float | None = None) -> np.ndarray:
     """Each frame's candidate poses (T, K, 47) fitted to its silhouette and edges, with
     the starting pose as the prior mean (:func:`stages.fit2d.refine_to_image`), and the
     :func:`stages.track3d.stance_residuals` as a prior when ``stance`` is given."""
     chunks = chunks_of(range(len(poses)), 4)
-    results = map_tasks(RefineTask(camera, chamfer_config, config, stance, n_iter),
+    results = map_tasks(RefineTask(camera, chamfer_config, config, stance, n_iter, root_m),
                         [(poses[c], [feats[t] for t in c]) for c in chunks], jobs, progress,
                         "track: refine", [len(c) for c in chunks])
     return track3d.normalise_pose(np.concatenate(list(results)))
@@ -209,11 +210,28 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
                                                     config, fps, jobs, progress, stance)
     res = track3d.pick_path(runs, path)
     if config.smooth_s > 0:
-        res.pose = track3d.smooth_track(res.pose, fps, config.smooth_s)
+        res.pose = smooth_and_refit(res.pose, camera, feats, person, chamfer_config, config,
+                                    fps, jobs, progress, stance)
         res.log_likelihood = np.array([loglik(t, res.pose[t:t + 1])[0]
                                        for t in range(len(res.pose))])
     write_track(out, res, cfg, inputs, fps, smoothed[np.arange(len(path)), path], path)
     return {"out": str(out), "frames": len(expected), "cached": False}
+
+
+def smooth_and_refit(pose: np.ndarray, camera, feats: list, person: np.ndarray,
+                     chamfer_config, config, fps: float, jobs: int, progress: bool,
+                     stance) -> np.ndarray:
+    """The combined track (T, 47) smoothed over time (:func:`stages.track3d.smooth_track`),
+    then, with ``config.refit_root_m`` > 0, fitted to its images once more near the
+    smoothed poses (root prior std ``refit_root_m``) and smoothed again: one round of
+    alternating between the images and the temporal prior."""
+    smoothed = track3d.smooth_track(pose, fps, config.smooth_s)
+    if config.refit_root_m <= 0 or config.refine_iter <= 0:
+        return smoothed
+    refit = refine_poses(smoothed[:, None], camera, feats, chamfer_config, config, jobs,
+                         progress, stance, root_m=config.refit_root_m)[:, 0]
+    refit = np.where(person[:, None], refit, smoothed)
+    return track3d.smooth_track(refit, fps, config.smooth_s)
 
 
 def read_heading(model_path: Path) -> track3d.Heading:

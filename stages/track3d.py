@@ -62,6 +62,9 @@ class TrackConfig:
     mirror_refine_iter: int = 3     # LM iterations fitting each mirrored candidate
     smooth_s: float = 0.1           # the reported track's Gaussian smoothing over time (s;
                                     # 0: off; chosen on the train renders)
+    refit_root_m: float = 0.3       # the smoothed track fitted to the images once more,
+                                    # root prior std (m) around it, and smoothed again
+                                    # (0: off; chosen on the train renders)
     outlier_weight: float = 0.0     # weight of psi^T's broad component (0: the paper's)
     outlier_scale: float = 10.0     # its standard deviations, in units of Sigma_T's
     refine_iter: int = 10           # LM iterations fitting each tracked pose to its image
