@@ -153,15 +153,22 @@ def segment_distance(points: np.ndarray, ends: np.ndarray, radii: np.ndarray
     -------
     ndarray of shape (N, K, P): |q - closest axis point| - r(t).
     """
-    # x and y apart: reductions over a last axis of length 2 are slow in numpy
+    # x and y apart (reductions over a last axis of length 2 are slow in numpy), and
+    # in place on the (N, K, P) arrays
     ax, ay = ends[:, None, :, 0, 0], ends[:, None, :, 0, 1]            # (N, 1, P)
     dx, dy = ends[:, None, :, 1, 0] - ax, ends[:, None, :, 1, 1] - ay
     qx, qy = points[:, :, None, 0] - ax, points[:, :, None, 1] - ay    # (N, K, P)
-    t = np.clip((qx * dx + qy * dy) / np.maximum(dx * dx + dy * dy, 1e-9), 0, 1)
-    ex, ey = qx - t * dx, qy - t * dy                                  # q - closest
+    t = (qx * dx + qy * dy) / np.maximum(dx * dx + dy * dy, 1e-9)
+    np.clip(t, 0, 1, out=t)
+    qx -= t * dx                                                       # q - closest
+    qy -= t * dy
+    qx *= qx
+    qy *= qy
+    qx += qy
+    np.sqrt(qx, out=qx)
     r0 = radii[:, None, :, 0]
-    r = r0 + t * (radii[:, None, :, 1] - r0)
-    return np.sqrt(ex * ex + ey * ey) - r
+    qx -= r0 + t * (radii[:, None, :, 1] - r0)                         # - r(t)
+    return qx
 
 
 def _lookup(image: np.ndarray, pts: np.ndarray, outside: float) -> np.ndarray:
