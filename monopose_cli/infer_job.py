@@ -13,7 +13,7 @@ from .config import ActionConfig
 from .moe_job import run_predict_moe
 from .nbp2d_job import run_nbp2d
 from .proposals_job import run_proposals
-from .track_job import run_track
+from .track_job import read_heading, run_track
 
 
 def model_paths(cfg: ActionConfig, models_dir: Path) -> tuple[Path, Path]:
@@ -34,7 +34,7 @@ def noisy_config(cfg: ActionConfig) -> ActionConfig:
 def _usable_moe(path: Path) -> bool:
     try:
         artifacts.load_temporal_rates(path)
-        artifacts.load_heading(path)
+        read_heading(path)               # present, and on this version's time scale
         return True
     except InputError:
         return False

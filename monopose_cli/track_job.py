@@ -79,11 +79,12 @@ class RefineTask:
         fitted together (independent problems in one batch)."""
         prior = None if self.stance is None else partial(track3d.stance_residuals,
                                                          stance=self.stance)
-        sigmas = fit2d.prior_sigmas(self.root_m or self.config.refine_root_m)
+        root_m = self.config.refine_root_m if self.root_m is None else self.root_m
+        n_iter = self.config.refine_iter if self.n_iter is None else self.n_iter
+        sigmas = fit2d.prior_sigmas(root_m)
         return np.stack([fit2d.refine_to_image(Y, self.camera, f, self.chamfer_config,
                                                self.config.refine_sigma_px,
-                                               self.n_iter or self.config.refine_iter,
-                                               sigmas, prior_residuals=prior)
+                                               n_iter, sigmas, prior_residuals=prior)
                          for Y, f in zip(poses, feats)])
 
 
@@ -222,9 +223,10 @@ def smooth_and_refit(pose: np.ndarray, camera, feats: list, person: np.ndarray,
                      chamfer_config, config, fps: float, jobs: int, progress: bool,
                      stance) -> np.ndarray:
     """The combined track (T, 47) smoothed over time (:func:`stages.track3d.smooth_track`),
-    then, with ``config.refit_root_m`` > 0, fitted to its images once more near the
-    smoothed poses (root prior std ``refit_root_m``) and smoothed again: one round of
-    alternating between the images and the temporal prior."""
+    then, with ``config.refit_root_m`` > 0 and ``config.refine_iter`` > 0, fitted to its
+    images once more near the smoothed poses (root prior std ``refit_root_m``,
+    ``refine_iter`` iterations) and smoothed again: one round of alternating between
+    the images and the temporal prior."""
     smoothed = track3d.smooth_track(pose, fps, config.smooth_s)
     if config.refit_root_m <= 0 or config.refine_iter <= 0:
         return smoothed
@@ -271,7 +273,7 @@ def resolve_depth_mirror(runs: list, smoothed: np.ndarray, path: np.ndarray,
     start = track3d.normalise_pose(track3d.depth_mirror(poses.reshape(T * K, -1),
                                                         camera.centre)).reshape(T, K, -1)
     fitted = start
-    if config.mirror_refine_iter > 0:
+    if config.mirror_refine_iter > 0 and config.refine_iter > 0:   # fitted as the others
         fitted = refine_poses(start, camera, feats, chamfer_config, config, jobs, progress,
                               stance, config.mirror_refine_iter)
         fitted = np.where(person[:, None, None], fitted, start)
@@ -292,7 +294,7 @@ def resolve_depth_mirror(runs: list, smoothed: np.ndarray, path: np.ndarray,
     ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
     prior = heading.log_prior(poses, track3d.pelvis_velocity(pelvis, fps), ray,
                               config.heading_depth_noise,
-                              track3d.velocity_noise(pelvis, fps))
+                              track3d.velocity_noise(pelvis, fps, ray))
     smoothed = np.concatenate([smoothed, track3d.normalise_pose(track3d.depth_mirror(
         smoothed.reshape(T * K, -1), camera.centre)).reshape(T, K, -1)], 1)
     return runs, smoothed, track3d.combine_runs(poses, ll + prior, config.motion_m_per_s / fps)
@@ -301,7 +303,7 @@ def resolve_depth_mirror(runs: list, smoothed: np.ndarray, path: np.ndarray,
 def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
                 fps: float, smoothed: np.ndarray, run: np.ndarray) -> None:
     """The FORMATS.md tracking artifact, written atomically: ``pose`` and ``markers3d``
-    are the reported (refined) poses, ``smoothed/pose`` the belief means before the
+    are the reported poses (fitted, combined, smoothed and refitted), ``smoothed/pose`` the belief means before the
     image fit, ``smoothed/run`` which candidate each frame took: 0 … R - 1 the smoother
     runs (R = ``track.restarts``), R the MoE expected pose (``track.moe_candidate``),
     K + k the depth mirror of candidate k (``track.heading``; K candidates before)."""

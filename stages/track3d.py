@@ -224,13 +224,27 @@ def facing(Y: np.ndarray) -> np.ndarray:
     return fwd / np.maximum(np.linalg.norm(fwd, axis=-1, keepdims=True), 1e-9)
 
 
+def _end_anchor(x: np.ndarray, m: int) -> np.ndarray:
+    """The value at index 0 (D,) of a straight line fitted to x[:m] (m >= 2)."""
+    i = np.arange(m, dtype=float)
+    A = np.stack([np.ones(m), i], axis=1)
+    return np.linalg.lstsq(A, x[:m], rcond=None)[0][0]
+
+
 def _smooth(x: np.ndarray, sigma: float) -> np.ndarray:
     """A Gaussian filter along axis 0 of x (T, D), the ends padded by point reflection
-    (2 x_0 - x_k) so that a steady motion stays steady there."""
-    n = min(int(4 * sigma) + 1, len(x) - 1)
-    if n < 1:
-        return x
-    padded = np.concatenate([2 * x[:1] - x[n:0:-1], x, 2 * x[-1:] - x[-2:-n - 2:-1]])
+    (2 a - x_k, repeated as often as the kernel needs) about an anchor a that is the
+    end value of a straight line fitted to the first (last) 2 sigma + 1 frames: a
+    steady motion stays steady there, and the end frames are smoothed too (less than
+    the others: an end value is an extrapolation)."""
+    T = len(x)
+    if T < 2:
+        return np.array(x, float)
+    n = int(4 * sigma) + 1
+    padded = np.pad(np.asarray(x, float), ((n, n), (0, 0)), mode="reflect", reflect_type="odd")
+    m = min(T, max(2, int(2 * sigma) + 1))
+    padded[:n] += 2 * (_end_anchor(x, m) - x[0])
+    padded[-n:] += 2 * (_end_anchor(x[::-1], m) - x[-1])
     return gaussian_filter1d(padded, sigma, axis=0, mode="nearest")[n:-n]
 
 
@@ -256,8 +270,8 @@ class Heading:
         v = s f + e,  e ~ N(0, sigma^2 I_2)
 
     with f the unit facing direction, s the mean forward speed (m/s) and sigma the
-    spread (m/s). Walkers move the way they face (s ~ 0.8, sigma ~ 0.15); dancers
-    hardly (s ~ 0.1, sigma ~ 0.6), and the prior fades by itself.
+    spread (m/s). Walkers move the way they face (train clips: s = 0.90, sigma = 0.17);
+    dancers hardly (0.34, 0.45), and the prior fades by itself.
 
     It is what tells a pose from its depth mirror (:func:`depth_mirror`): the two
     project alike, but face opposite ways along the viewing ray.
@@ -304,13 +318,17 @@ def heading_model(clips: Sequence[np.ndarray], fps: Sequence[float]) -> Heading:
     return Heading(s, max(sigma, 1e-3))
 
 
-def velocity_noise(pelvis: np.ndarray, fps: float) -> float:
-    """The noise (m/s, per axis) of :func:`pelvis_velocity` on a tracked trajectory
-    (T, 3): the residual about the smoothed trajectory taken as white noise per frame,
-    passed through the same Gaussian derivative."""
+def velocity_noise(pelvis: np.ndarray, fps: float, ray: np.ndarray | None = None) -> float:
+    """The noise (m/s) of :func:`pelvis_velocity` on a tracked trajectory (T, 3): the
+    residual about the smoothed trajectory taken as white noise per frame, passed
+    through the same Gaussian derivative. With ``ray`` (T, 2), the horizontal unit
+    viewing rays, only the residual across them (the depth along them wanders more
+    slowly than white noise and has its own term); otherwise per world axis."""
     sigma = HEADING_SMOOTH_S * fps
     p = pelvis[:, [0, 2]]
     r = p - _smooth(p, sigma)
+    if ray is not None:
+        r = r[:, 0] * -ray[:, 1] + r[:, 1] * ray[:, 0]
     impulse = np.zeros((2 * int(8 * sigma) + 3, 1))
     impulse[len(impulse) // 2] = 1.0
     gain = np.sqrt(np.sum(_rate(impulse, sigma) ** 2)) * fps       # white noise's rate

@@ -397,3 +397,19 @@ def test_segment_distance_against_dense_sampling_of_the_trapezoid_axis():
             closest = np.argmin(d, axis=1)
             want = d[np.arange(P), closest] - r[n, np.arange(P), closest]
             np.testing.assert_allclose(got[n, k], want, atol=0.02)
+
+
+def test_smoothing_ends_and_short_clips():
+    # a steady walk stays steady however short the clip (the kernel spans 4 sigma)
+    for T in (2, 3, 5, 10):
+        p = np.zeros((T, 3))
+        p[:, 0] = 1.0 * np.arange(T) / 30.0
+        np.testing.assert_allclose(track3d.pelvis_velocity(p, 30.0), [[1.0, 0.0]] * T,
+                                   atol=1e-9)
+    # the end frames are smoothed too: their jitter shrinks like the others'
+    rng = np.random.default_rng(9)
+    x = rng.normal(0, 1.0, (2000, 40, 1))                     # 2000 clips of noise
+    s = np.stack([track3d._smooth(c, 3.0) for c in x])
+    ends = np.sqrt(np.mean(s[:, [0, -1]] ** 2))
+    middle = np.sqrt(np.mean(s[:, 15:25] ** 2))
+    assert ends < 0.75 and middle < 0.35                      # raw: 1.0
