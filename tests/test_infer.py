@@ -47,6 +47,10 @@ def test_infer_then_eval_through_the_cli(tmp_path):
         np.testing.assert_allclose(f["weights"][()].sum(1), 1, rtol=1e-4)
         q = pose[:, 3:].reshape(T, 11, 4)
         np.testing.assert_allclose(np.linalg.norm(q, axis=-1), 1, atol=1e-6)
+        # candidates: 2 runs, the MoE expected pose, and the 3 depth mirrors of them
+        took = f["smoothed/run"][()]
+        assert took.shape == (T,) and took.min() >= 0 and took.max() < 6
+        assert np.isfinite(f["log_likelihood"][()]).all()
     # every stage is cached: a second run recomputes nothing and gives the same poses
     before = {n: (run / n).stat().st_mtime_ns for n in stages}
     r = runner.invoke(app, args)
