@@ -5,8 +5,9 @@ The per-frame image features (silhouette and edge distance maps) are computed in
 parallel, then the runs of the chain smoother over the batch (one per worker), then
 the fit of every run's poses to their frames, their combination, the depth mirrors'
 fit and the combination again under the heading prior, and the combined track's
-smoothing over time (with one more fit to the images between two smoothings). The artifact is written atomically and reused when its config
-and inputs are unchanged; a killed run leaves no ``track.h5`` and simply runs again.
+smoothing over time (with one more fit to the images between two smoothings). The
+artifact is written atomically and reused when its config and inputs are unchanged; a
+killed run leaves no ``track.h5`` and simply runs again.
 """
 from __future__ import annotations
 
@@ -88,17 +89,23 @@ class RefineTask:
                          for Y, f in zip(poses, feats)])
 
 
-def refine_poses(poses: np.ndarray, camera, feats: list, chamfer_config, config, jobs: int,
-                 progress: bool, stance: track3d.Stance | None = None,
+def refine_poses(poses: np.ndarray, camera, feats: list, person: np.ndarray, chamfer_config,
+                 config, jobs: int, progress: bool, stance: track3d.Stance | None = None,
                  n_iter: int | None = None, root_m: float | None = None) -> np.ndarray:
     """Each frame's candidate poses (T, K, 47) fitted to its silhouette and edges, with
     the starting pose as the prior mean (:func:`stages.fit2d.refine_to_image`), and the
-    :func:`stages.track3d.stance_residuals` as a prior when ``stance`` is given."""
-    chunks = chunks_of(range(len(poses)), 4)
+    :func:`stages.track3d.stance_residuals` as a prior when ``stance`` is given. Frames
+    without a person (``person`` (T,) False) keep their starting poses."""
+    out = np.array(poses, float)
+    frames = np.flatnonzero(person)
+    if len(frames) == 0:
+        return out
+    chunks = chunks_of(frames.tolist(), 4)
     results = map_tasks(RefineTask(camera, chamfer_config, config, stance, n_iter, root_m),
                         [(poses[c], [feats[t] for t in c]) for c in chunks], jobs, progress,
                         "track: refine", [len(c) for c in chunks])
-    return track3d.normalise_pose(np.concatenate(list(results)))
+    out[frames] = track3d.normalise_pose(np.concatenate(list(results)))
+    return out
 
 
 @dataclass
@@ -118,6 +125,10 @@ class FrameLikelihood:
         if self.stance is not None:
             ll = ll + track3d.stance_log_prior(Y, self.stance)
         return ll
+
+    def frames(self, Y: np.ndarray) -> np.ndarray:
+        """The log-likelihoods (T, K) of every frame's candidate poses Y (T, K, 47)."""
+        return np.stack([self(t, Y[t]) for t in range(len(Y))])
 
 
 @dataclass
@@ -198,24 +209,21 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     smoothed = np.stack([r.pose for r in runs], 1)                     # (T, K, 47)
     poses = smoothed
     if config.refine_iter > 0:
-        refined = refine_poses(smoothed, camera, feats, chamfer_config, config, jobs,
-                               progress, stance)
-        poses = np.where(person[:, None, None], refined, smoothed)
-    ll = np.stack([loglik(t, poses[t]) for t in range(len(poses))])   # (T, K)
+        poses = refine_poses(smoothed, camera, feats, person, chamfer_config, config, jobs,
+                             progress, stance)
+    ll = loglik.frames(poses)                                          # (T, K)
     for k, r in enumerate(runs):
         r.pose, r.log_likelihood = poses[:, k], ll[:, k]
     path = track3d.combine_runs(poses, ll, config.motion_m_per_s / fps)
     if heading is not None:
-        runs, smoothed, path = resolve_depth_mirror(runs, smoothed, path, heading, camera,
-                                                    feats, person, loglik, chamfer_config,
-                                                    config, fps, jobs, progress, stance)
+        runs, path = resolve_depth_mirror(runs, path, heading, camera, feats, person, loglik,
+                                          chamfer_config, config, fps, jobs, progress, stance)
     res = track3d.pick_path(runs, path)
     if config.smooth_s > 0:
         res.pose = smooth_and_refit(res.pose, camera, feats, person, chamfer_config, config,
                                     fps, jobs, progress, stance)
-        res.log_likelihood = np.array([loglik(t, res.pose[t:t + 1])[0]
-                                       for t in range(len(res.pose))])
-    write_track(out, res, cfg, inputs, fps, smoothed[np.arange(len(path)), path], path)
+        res.log_likelihood = loglik.frames(res.pose[:, None])[:, 0]
+    write_track(out, res, cfg, inputs, fps, chosen_smoothed(smoothed, path, camera), path)
     return {"out": str(out), "frames": len(expected), "cached": False}
 
 
@@ -230,9 +238,8 @@ def smooth_and_refit(pose: np.ndarray, camera, feats: list, person: np.ndarray,
     smoothed = track3d.smooth_track(pose, fps, config.smooth_s)
     if config.refit_root_m <= 0 or config.refine_iter <= 0:
         return smoothed
-    refit = refine_poses(smoothed[:, None], camera, feats, chamfer_config, config, jobs,
-                         progress, stance, root_m=config.refit_root_m)[:, 0]
-    refit = np.where(person[:, None], refit, smoothed)
+    refit = refine_poses(smoothed[:, None], camera, feats, person, chamfer_config, config,
+                         jobs, progress, stance, root_m=config.refit_root_m)[:, 0]
     return track3d.smooth_track(refit, fps, config.smooth_s)
 
 
@@ -247,11 +254,10 @@ def read_heading(model_path: Path) -> track3d.Heading:
     return track3d.Heading(speed, sigma)
 
 
-def resolve_depth_mirror(runs: list, smoothed: np.ndarray, path: np.ndarray,
-                         heading: track3d.Heading, camera, feats: list, person: np.ndarray,
-                         loglik: FrameLikelihood, chamfer_config, config, fps: float,
-                         jobs: int, progress: bool, stance) -> tuple[list, np.ndarray,
-                                                                     np.ndarray]:
+def resolve_depth_mirror(runs: list, path: np.ndarray, heading: track3d.Heading, camera,
+                         feats: list, person: np.ndarray, loglik: FrameLikelihood,
+                         chamfer_config, config, fps: float, jobs: int, progress: bool,
+                         stance) -> tuple[list, np.ndarray]:
     """The combination again, with the depth mirror of every candidate as one more
     candidate and the heading prior on all of them.
 
@@ -265,19 +271,16 @@ def resolve_depth_mirror(runs: list, smoothed: np.ndarray, path: np.ndarray,
 
         sum_t [log phi(I_t | Y_t) + log p(v_t | f(Y_t))] - jump costs.
 
-    Returns the runs (K mirrors appended), the smoothed poses (T, 2K, 47) and the new
-    path (T,).
+    Returns the runs (K mirrors appended) and the new path (T,).
     """
-    T, K = smoothed.shape[:2]
     poses = np.stack([r.pose for r in runs], 1)                          # (T, K, 47)
-    start = track3d.normalise_pose(track3d.depth_mirror(poses.reshape(T * K, -1),
-                                                        camera.centre)).reshape(T, K, -1)
-    fitted = start
+    T, K = poses.shape[:2]
+    fitted = track3d.normalise_pose(track3d.depth_mirror(poses.reshape(T * K, -1),
+                                                         camera.centre)).reshape(T, K, -1)
     if config.mirror_refine_iter > 0 and config.refine_iter > 0:   # fitted as the others
-        fitted = refine_poses(start, camera, feats, chamfer_config, config, jobs, progress,
-                              stance, config.mirror_refine_iter)
-        fitted = np.where(person[:, None, None], fitted, start)
-    fitted_ll = np.stack([loglik(t, fitted[t]) for t in range(T)])      # (T, K)
+        fitted = refine_poses(fitted, camera, feats, person, chamfer_config, config, jobs,
+                              progress, stance, config.mirror_refine_iter)
+    fitted_ll = loglik.frames(fitted)                                    # (T, K)
     mirrors = []
     for k, r in enumerate(runs):
         shape = r.particles.shape                                        # (T, N, 47)
@@ -289,22 +292,28 @@ def resolve_depth_mirror(runs: list, smoothed: np.ndarray, path: np.ndarray,
     runs = runs + mirrors
     poses = np.concatenate([poses, fitted], 1)                           # (T, 2K, 47)
     ll = np.stack([r.log_likelihood for r in runs], 1)
-    pelvis = poses[np.arange(T), path, :3]
-    ray = (pelvis - camera.centre)[:, [0, 2]]
-    ray /= np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
-    prior = heading.log_prior(poses, track3d.pelvis_velocity(pelvis, fps), ray,
-                              config.heading_depth_noise,
-                              track3d.velocity_noise(pelvis, fps, ray))
-    smoothed = np.concatenate([smoothed, track3d.normalise_pose(track3d.depth_mirror(
-        smoothed.reshape(T * K, -1), camera.centre)).reshape(T, K, -1)], 1)
-    return runs, smoothed, track3d.combine_runs(poses, ll + prior, config.motion_m_per_s / fps)
+    prior = track3d.track_heading_prior(heading, poses, poses[np.arange(T), path, :3],
+                                        camera.centre, fps, config.heading_depth_noise)
+    return runs, track3d.combine_runs(poses, ll + prior, config.motion_m_per_s / fps)
+
+
+def chosen_smoothed(smoothed: np.ndarray, path: np.ndarray, camera) -> np.ndarray:
+    """The chosen candidates' poses before the image fit (T, 47), from the candidates'
+    ``smoothed`` (T, K, 47): a path index K + k is the depth mirror of candidate k."""
+    K = smoothed.shape[1]
+    chosen = smoothed[np.arange(len(path)), path % K]
+    mirrored = path >= K
+    if mirrored.any():
+        chosen[mirrored] = track3d.normalise_pose(track3d.depth_mirror(chosen[mirrored],
+                                                                       camera.centre))
+    return chosen
 
 
 def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
                 fps: float, smoothed: np.ndarray, run: np.ndarray) -> None:
     """The FORMATS.md tracking artifact, written atomically: ``pose`` and ``markers3d``
-    are the reported poses (fitted, combined, smoothed and refitted), ``smoothed/pose`` the belief means before the
-    image fit, ``smoothed/run`` which candidate each frame took: 0 … R - 1 the smoother
+    are the reported poses (fitted, combined, smoothed and refitted), ``smoothed/pose``
+    the chosen candidates before the image fit, ``smoothed/run`` which candidate each frame took: 0 … R - 1 the smoother
     runs (R = ``track.restarts``), R the MoE expected pose (``track.moe_candidate``),
     K + k the depth mirror of candidate k (``track.heading``; K candidates before)."""
     markers = forward_kinematics(res.pose).markers * 1e3

@@ -31,6 +31,7 @@ from .body.skeleton import (GAMMA, MARKER_INDEX, N_PARTS, PART_LENGTHS, PART_MIR
                             part_endpoints)
 from .body.state2d import SCALE, endpoints_from_states
 from .moe import MixtureOfExperts
+from .nbp import inverse_cdf
 
 N_JOINT_QUATS = 10
 
@@ -405,11 +406,10 @@ def draw_2d_poses(states: np.ndarray, weights: np.ndarray, n: int,
     -------
     ndarray of shape (n, 10, 5)
     """
-    P, N, _ = states.shape
+    P = states.shape[0]
     w = np.asarray(weights, float) + 1e-300
     cdf = np.cumsum(w / w.sum(axis=1, keepdims=True), axis=1)          # (P, N)
-    u = rng.random((n, P))
-    idx = np.minimum((u[..., None] > cdf[None]).sum(-1), N - 1)      # (n, P)
+    idx = inverse_cdf(cdf, rng.random((n, P)))                         # (n, P)
     return states[np.arange(P)[None], idx]
 
 

@@ -55,6 +55,13 @@ def viterbi(log_unary: np.ndarray, log_pairwise: np.ndarray) -> np.ndarray:
     return path
 
 
+def inverse_cdf(cdf: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Categorical draws by inverse CDF: for each u (...,) in [0, cdf[..., -1]) the
+    first index k with u < cdf[..., k] (cdf (..., K), broadcast against u[..., None]),
+    clipped to K - 1."""
+    return np.minimum((u[..., None] > cdf).sum(axis=-1), cdf.shape[-1] - 1)
+
+
 def _tree_order(edges: Sequence[tuple[int, int]], n_nodes: int) -> tuple[list, dict]:
     """The nodes depth-first from the root (parents before children) and each node's
     parent; refuses edges that do not form one tree over all nodes."""
@@ -296,10 +303,8 @@ def tree_sample(edges: Sequence[tuple[int, int]], log_unary: Sequence[np.ndarray
 
     def draw(log_p: np.ndarray) -> np.ndarray:
         """One index per row of log_p (m, K), by inverse CDF."""
-        w = np.exp(log_p - log_p.max(axis=1, keepdims=True))
-        cdf = np.cumsum(w, axis=1)
-        u = rng.random(len(w))[:, None] * cdf[:, -1:]
-        return np.minimum((u > cdf).sum(axis=1), w.shape[1] - 1)
+        cdf = np.cumsum(np.exp(log_p - log_p.max(axis=1, keepdims=True)), axis=1)
+        return inverse_cdf(cdf, rng.random(len(cdf)) * cdf[:, -1])
 
     idx = np.zeros((n, P), int)
     idx[:, root] = draw(np.repeat(total[root][None], n, 0))

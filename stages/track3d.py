@@ -308,6 +308,23 @@ class Heading:
                 - 0.5 * s * s * (f_al ** 2 * inv_along + f_ac ** 2 * inv_across))
 
 
+def horizontal_rays(points: np.ndarray, camera_centre: np.ndarray) -> np.ndarray:
+    """Unit horizontal (world x, z) directions (T, 2) from the camera to points (T, 3)."""
+    ray = (np.asarray(points, float) - camera_centre)[:, [0, 2]]
+    return ray / np.maximum(np.linalg.norm(ray, axis=1, keepdims=True), 1e-9)
+
+
+def track_heading_prior(heading: "Heading", Y: np.ndarray, pelvis: np.ndarray,
+                        camera_centre: np.ndarray, fps: float,
+                        depth_noise: float) -> np.ndarray:
+    """:meth:`Heading.log_prior` (T, K) of candidate poses Y (T, K, 47) against the
+    velocity of a track's pelvis (T, 3): measured over ``HEADING_SMOOTH_S``, its
+    noise ``depth_noise`` along the viewing rays and :func:`velocity_noise` across."""
+    ray = horizontal_rays(pelvis, camera_centre)
+    return heading.log_prior(Y, pelvis_velocity(pelvis, fps), ray, depth_noise,
+                             velocity_noise(pelvis, fps, ray))
+
+
 def heading_model(clips: Sequence[np.ndarray], fps: Sequence[float]) -> Heading:
     """:class:`Heading` fitted to train clips (T_k, 47) by maximum likelihood:
     s = mean(f . v), sigma^2 = mean(|v - s f|^2) / 2."""
@@ -505,9 +522,9 @@ def smooth_track(Y: np.ndarray, fps: float, smooth_s: float) -> np.ndarray:
 
 
 def pick_path(runs: list[TrackResult], path: np.ndarray) -> TrackResult:
-    """The track that takes run ``path[t]`` at frame t."""
-    T = np.arange(len(path))
-    return TrackResult(pose=np.stack([r.pose for r in runs], 1)[T, path],
-                       particles=np.stack([r.particles for r in runs], 1)[T, path],
-                       weights=np.stack([r.weights for r in runs], 1)[T, path],
-                       log_likelihood=np.stack([r.log_likelihood for r in runs], 1)[T, path])
+    """The track that takes run ``path[t]`` at frame t (frame by frame: the runs'
+    particle sets are not stacked)."""
+    def pick(name: str) -> np.ndarray:
+        return np.stack([getattr(runs[k], name)[t] for t, k in enumerate(path)])
+    return TrackResult(pose=pick("pose"), particles=pick("particles"),
+                       weights=pick("weights"), log_likelihood=pick("log_likelihood"))
