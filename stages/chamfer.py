@@ -233,6 +233,7 @@ class PointDistances:
     edge : ndarray of shape (N, Ko)         outline points to image edges
     visible : ndarray of shape (N, Ko)      outline points not hidden by a nearer part
     coverage : ndarray of shape (N, K)      foreground samples to the body (K may be 0)
+    coverage_part : ndarray of shape (N, K) the part nearest to each foreground sample
     bad : ndarray of shape (N,)             poses with a part behind the camera
     """
 
@@ -240,6 +241,7 @@ class PointDistances:
     edge: np.ndarray
     visible: np.ndarray
     coverage: np.ndarray
+    coverage_part: np.ndarray
     bad: np.ndarray
 
 
@@ -247,23 +249,65 @@ def point_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
                     config: ChamferConfig, lookup=_lookup) -> PointDistances:
     """Every sample point's truncated distance for poses Y (N, 47); ``lookup`` reads
     the distance maps (nearest pixel, or :func:`_bilinear` for smooth residuals)."""
-    Y = np.atleast_2d(Y)
+    ends, radii, depth = projected_parts(np.atleast_2d(Y), camera)
+    return part_distances(ends, radii, feats, config, lookup, depth=depth)
+
+
+def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures,
+                   config: ChamferConfig, lookup=_lookup, depth: np.ndarray | None = None,
+                   visible: np.ndarray | None = None,
+                   coverage_part: np.ndarray | None = None) -> PointDistances:
+    """Every sample point's truncated distance for projected parts.
+
+    Parameters
+    ----------
+    ends : ndarray of shape (N, P, 2, 2)
+    radii : ndarray of shape (N, P, 2)
+    depth : ndarray of shape (N, P), optional
+        Camera depth of each part, for the outline points' visibility.
+    visible : ndarray of shape (N, P * 2 * along), bool, optional
+        The outline points' visibility, given instead of ``depth`` (held fixed while
+        the parts move, as for derivatives).
+    coverage_part : ndarray of shape (N, K), int, optional
+        The part nearest to each foreground sample, held fixed likewise: the samples'
+        distances are measured to these parts only.
+    """
     tau = config.truncate_px
-    ends, radii, depth = projected_parts(Y, camera)
-    N = len(Y)
+    N = len(ends)
     inner = part_points(ends, radii, config.along,
                         np.linspace(-0.6, 0.6, config.across)).reshape(N, -1, 2)
     outline = part_points(ends, radii, config.along, np.array([-1.0, 1.0])).reshape(N, -1, 2)
-    if len(feats.fg_points):
-        pts = np.broadcast_to(feats.fg_points, (N, *feats.fg_points.shape))
-        cov = np.minimum(np.maximum(segment_distance(pts, ends, radii).min(axis=-1), 0), tau)
+    if visible is None:
+        visible = outline_visibility(outline, ends, radii, depth)
+    K = len(feats.fg_points)
+    if K and coverage_part is None:
+        pts = np.broadcast_to(feats.fg_points, (N, K, 2))
+        dist = segment_distance(pts, ends, radii)                          # (N, K, P)
+        nearest = dist.argmin(axis=-1)
+        cov = np.minimum(np.maximum(dist.min(axis=-1), 0), tau)
+    elif K:
+        nearest = coverage_part
+        rows = np.arange(N)[:, None]
+        one = segment_distance(np.broadcast_to(feats.fg_points, (N, K, 2)).reshape(-1, 1, 2),
+                               ends[rows, nearest].reshape(-1, 1, 2, 2),
+                               radii[rows, nearest].reshape(-1, 1, 2))     # (N K, 1, 1)
+        cov = np.minimum(np.maximum(one.reshape(N, K), 0), tau)
     else:
-        cov = np.zeros((N, 0))
+        cov, nearest = np.zeros((N, 0)), np.zeros((N, 0), int)
     return PointDistances(
         silhouette=np.minimum(lookup(feats.fg_dist, inner, tau), tau),
         edge=np.minimum(lookup(feats.edge_dist, outline, tau), tau),
-        visible=outline_visibility(outline, ends, radii, depth),
-        coverage=cov, bad=~np.all(np.isfinite(ends), axis=(1, 2, 3)))
+        visible=visible, coverage=cov, coverage_part=nearest,
+        bad=~np.all(np.isfinite(ends), axis=(1, 2, 3)))
+
+
+def _weighted_residuals(d: PointDistances, config: ChamferConfig) -> np.ndarray:
+    """The residual vector (N, R) of :func:`chamfer_residuals` from the distances."""
+    parts = [d.silhouette * np.sqrt(config.silhouette_weight / d.silhouette.shape[1]),
+             d.edge * d.visible * np.sqrt(config.edge_weight / d.edge.shape[1])]
+    if d.coverage.shape[1]:
+        parts.append(d.coverage * np.sqrt(config.coverage_weight / d.coverage.shape[1]))
+    return np.where(d.bad[:, None], config.truncate_px, np.concatenate(parts, axis=1))
 
 
 def chamfer_residuals(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
@@ -278,12 +322,72 @@ def chamfer_residuals(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
     -------
     ndarray of shape (N, R), pixels
     """
-    d = point_distances(Y, camera, feats, config, _bilinear)
-    parts = [d.silhouette * np.sqrt(config.silhouette_weight / d.silhouette.shape[1]),
-             d.edge * d.visible * np.sqrt(config.edge_weight / d.edge.shape[1])]
-    if d.coverage.shape[1]:
-        parts.append(d.coverage * np.sqrt(config.coverage_weight / d.coverage.shape[1]))
-    return np.where(d.bad[:, None], config.truncate_px, np.concatenate(parts, axis=1))
+    return _weighted_residuals(point_distances(Y, camera, feats, config, _bilinear), config)
+
+
+def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Camera,
+                     feats: ChamferFeatures, config: ChamferConfig = ChamferConfig(),
+                     h_px: float = 1e-3) -> np.ndarray:
+    """The Jacobian of :func:`chamfer_residuals` by the chain rule through the parts.
+
+    A residual depends on the pose only through one projected part, theta_p = (a, b,
+    r_a, r_b) (6 numbers): its own part for the silhouette and edge points, the nearest
+    part for a foreground sample. So
+
+        dr / d delta_j = sum_k  (dr / d theta_{p(r),k}) (d theta_{p(r),k} / d delta_j)
+
+    with the first factor by forward differences of the residuals in each of the six
+    part parameters (all parts moved at once: 6 evaluations, not one per pose
+    parameter; the visibility of the outline and the part nearest to each foreground
+    sample held fixed) and the second by forward
+    differences of the projection alone.
+
+    Parameters
+    ----------
+    Y : ndarray of shape (N, 47)
+        The poses at which to linearise.
+    Y_steps : ndarray of shape (N, D, 47)
+        Y moved by ``eps`` along each of D tangent directions.
+    eps : float
+        The size of those steps.
+    h_px : float
+        Forward-difference step of the part parameters, pixels.
+
+    Returns
+    -------
+    ndarray of shape (N, D, R): the derivative of each residual along each direction.
+    """
+    N, D = Y_steps.shape[:2]
+    ends, radii, depth = projected_parts(Y, camera)
+    P = ends.shape[1]
+    d0 = part_distances(ends, radii, feats, config, _bilinear, depth=depth)
+    r0 = _weighted_residuals(d0, config)
+    theta = np.concatenate([ends.reshape(N, P, 4), radii], axis=-1)            # (N, P, 6)
+    ends_s, radii_s, _ = projected_parts(Y_steps.reshape(N * D, -1), camera)
+    theta_s = np.concatenate([ends_s.reshape(N, D, P, 4), radii_s.reshape(N, D, P, 2)],
+                             axis=-1)
+    dtheta = (theta_s - theta[:, None]) / eps                                  # (N, D, P, 6)
+    dr = np.empty((N, r0.shape[1], 6))                                         # (N, R, 6)
+    for k in range(6):
+        moved = theta.copy()
+        moved[..., k] += h_px
+        dk = part_distances(moved[..., :4].reshape(N, P, 2, 2), moved[..., 4:], feats,
+                            config, _bilinear, visible=d0.visible,
+                            coverage_part=d0.coverage_part)
+        dr[..., k] = (_weighted_residuals(dk, config) - r0) / h_px
+    n_in = d0.silhouette.shape[1] // P
+    n_out = d0.edge.shape[1] // P
+    owner = np.concatenate([np.broadcast_to(np.repeat(np.arange(P), n_in), (N, P * n_in)),
+                            np.broadcast_to(np.repeat(np.arange(P), n_out), (N, P * n_out)),
+                            d0.coverage_part], axis=1)                         # (N, R)
+    # dr / d theta as a sparse (N, R, P, 6) (each residual has one owning part), so
+    # that the sum over (p, k) is one batched matrix product
+    R = len(owner[0])
+    by_part = np.zeros((N, R, P, 6))
+    by_part[np.arange(N)[:, None], np.arange(R)[None], owner] = dr
+    J = np.nan_to_num(dtheta).reshape(N, D, P * 6) @ by_part.reshape(N, R, P * 6
+                                                                     ).transpose(0, 2, 1)
+    return np.where(d0.bad[:, None, None] | ~np.isfinite(J), 0.0, J)
 
 
 # ------------------------------------------------------------------ likelihood

@@ -102,7 +102,7 @@ def refine_to_2d(Y0: np.ndarray, ends: np.ndarray, camera: Camera, sigma_px: flo
 
 
 def refine(Y0: np.ndarray, residuals, sigma_prior: np.ndarray | None = None,
-           n_iter: int = 15, eps: float = 1e-5) -> np.ndarray:
+           n_iter: int = 15, eps: float = 1e-5, jacobian=None) -> np.ndarray:
     """Levenberg-Marquardt on E(delta) = ||r(Y0 (+) delta)||^2 + ||delta / sigma_prior||^2.
 
     Parameters
@@ -116,6 +116,10 @@ def refine(Y0: np.ndarray, residuals, sigma_prior: np.ndarray | None = None,
     n_iter : int
     eps : float
         Forward-difference step.
+    jacobian : callable, optional
+        ``jacobian(Y (n, 47), Y_steps (n, 28, 47), eps, rows (n,)) -> (n, 28, R)``: the
+        data residuals' derivatives along the 28 tangent directions, given the poses
+        moved ``eps`` along each; default: forward differences of ``residuals``.
 
     Returns
     -------
@@ -137,9 +141,16 @@ def refine(Y0: np.ndarray, residuals, sigma_prior: np.ndarray | None = None,
     for _ in range(n_iter):
         # forward-difference Jacobian of all problems in one batch of N * 28 poses
         steps = np.repeat(delta[:, None], N_DOF, axis=1) + eps * np.eye(N_DOF)[None]
-        rb = res(np.repeat(Y0, N_DOF, axis=0), steps.reshape(-1, N_DOF),
-                 np.repeat(rows, N_DOF))
-        J = (rb.reshape(N, N_DOF, -1) - r[:, None]) / eps        # (N, 28, R)
+        if jacobian is None:
+            rb = res(np.repeat(Y0, N_DOF, axis=0), steps.reshape(-1, N_DOF),
+                     np.repeat(rows, N_DOF))
+            J = (rb.reshape(N, N_DOF, -1) - r[:, None]) / eps        # (N, 28, R)
+        else:
+            Y_steps = apply_delta(np.repeat(Y0, N_DOF, axis=0), steps.reshape(-1, N_DOF))
+            J_data = jacobian(apply_delta(Y0, delta), Y_steps.reshape(N, N_DOF, -1), eps,
+                              rows)
+            J_prior = np.broadcast_to(np.diag(1.0 / sigma_prior), (N, N_DOF, N_DOF))
+            J = np.concatenate([J_data, J_prior], axis=2)
         JtJ = np.einsum("nir,njr->nij", J, J)
         Jtr = np.einsum("nir,nr->ni", J, r)
         damp = mu[:, None, None] * (np.eye(N_DOF) * np.diagonal(JtJ, axis1=1, axis2=2)[:, None]
@@ -185,7 +196,7 @@ def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: flo
     -------
     ndarray of shape (N, 47)
     """
-    from .chamfer import chamfer_residuals
+    from .chamfer import chamfer_jacobian, chamfer_residuals
 
     def residuals(Y: np.ndarray, rows: np.ndarray) -> np.ndarray:
         r = chamfer_residuals(Y, camera, feats, config) / sigma_px
@@ -193,4 +204,17 @@ def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: flo
             return r
         return np.concatenate([r, prior_residuals(Y)], axis=1)
 
-    return refine(Y0, residuals, sigma_prior, n_iter)
+    def jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, rows: np.ndarray
+                 ) -> np.ndarray:
+        # the Chamfer part by the chain rule through the projected parts; the pose
+        # prior's few residuals by forward differences
+        J = chamfer_jacobian(Y, Y_steps, eps, camera, feats, config) / sigma_px
+        if prior_residuals is None:
+            return J
+        n, D = Y_steps.shape[:2]
+        rp = prior_residuals(Y)
+        Jp = (prior_residuals(Y_steps.reshape(n * D, -1)).reshape(n, D, -1)
+              - rp[:, None]) / eps
+        return np.concatenate([J, Jp], axis=2)
+
+    return refine(Y0, residuals, sigma_prior, n_iter, jacobian=jacobian)

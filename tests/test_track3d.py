@@ -206,6 +206,31 @@ def test_stance_prior_of_a_lifted_and_a_shifted_pose():
                                atol=1e-9)
 
 
+def test_chamfer_jacobian_by_the_parts_equals_forward_differences(rendered):
+    # the chain rule through the projected parts against plain forward differences of
+    # the residuals in every tangent direction, at the true pose and perturbed ones
+    Y, cam, cf = rendered
+    from stages import fit2d
+    rng = np.random.default_rng(5)
+    poses = np.stack([Y] + perturbed(Y, rng)[:5])
+    eps = 1e-5
+    steps = eps * np.eye(fit2d.N_DOF)
+    Y_steps = fit2d.apply_delta(np.repeat(poses, fit2d.N_DOF, axis=0),
+                                np.tile(steps, (len(poses), 1)))
+    r0 = chamfer.chamfer_residuals(poses, cam, cf)
+    rs = chamfer.chamfer_residuals(Y_steps, cam, cf).reshape(len(poses), fit2d.N_DOF, -1)
+    J_fd = (rs - r0[:, None]) / eps
+    J = chamfer.chamfer_jacobian(poses, Y_steps.reshape(len(poses), fit2d.N_DOF, -1), eps,
+                                 cam, cf)
+    assert J.shape == J_fd.shape
+    assert np.abs(J_fd).max() > 1.0                 # the residuals do move
+    # equal but for residuals at a kink of the bilinear map or of a truncation
+    close = np.isclose(J, J_fd, rtol=1e-2, atol=1e-2)
+    assert close.mean() > 0.995, close.mean()
+    err = np.linalg.norm(J - J_fd, axis=2) / np.maximum(np.linalg.norm(J_fd, axis=2), 1e-9)
+    assert np.median(err) < 1e-3 and err.max() < 0.1, (np.median(err), err.max())
+
+
 def test_a_depth_shifted_pose_comes_back_by_the_image_or_the_stance(rendered):
     # the true pose slid 0.3 m along its viewing ray projects almost where it was; a
     # tight prior on the root (0.3 m) holds it there against the image, the feet on the
