@@ -234,6 +234,7 @@ class PointDistances:
     visible : ndarray of shape (N, Ko)      outline points not hidden by a nearer part
     coverage : ndarray of shape (N, K)      foreground samples to the body (K may be 0)
     coverage_part : ndarray of shape (N, K) the part nearest to each foreground sample
+                                            (None unless asked for)
     bad : ndarray of shape (N,)             poses with a part behind the camera
     """
 
@@ -241,22 +242,25 @@ class PointDistances:
     edge: np.ndarray
     visible: np.ndarray
     coverage: np.ndarray
-    coverage_part: np.ndarray
+    coverage_part: np.ndarray | None
     bad: np.ndarray
 
 
 def point_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
                     config: ChamferConfig, lookup=_lookup) -> PointDistances:
     """Every sample point's truncated distance for poses Y (N, 47); ``lookup`` reads
-    the distance maps (nearest pixel, or :func:`_bilinear` for smooth residuals)."""
+    the distance maps (nearest pixel, or :func:`_bilinear` for smooth residuals; the
+    nearest-pixel likelihood measures the distances to the parts in float32)."""
     ends, radii, depth = projected_parts(np.atleast_2d(Y), camera)
-    return part_distances(ends, radii, feats, config, lookup, depth=depth)
+    dtype = np.float32 if lookup is _lookup else np.float64
+    return part_distances(ends, radii, feats, config, lookup, depth=depth, dtype=dtype)
 
 
 def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures,
                    config: ChamferConfig, lookup=_lookup, depth: np.ndarray | None = None,
                    visible: np.ndarray | None = None,
-                   coverage_part: np.ndarray | None = None) -> PointDistances:
+                   coverage_part: np.ndarray | None = None, nearest: bool = False,
+                   dtype=np.float64) -> PointDistances:
     """Every sample point's truncated distance for projected parts.
 
     Parameters
@@ -271,33 +275,37 @@ def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures,
     coverage_part : ndarray of shape (N, K), int, optional
         The part nearest to each foreground sample, held fixed likewise: the samples'
         distances are measured to these parts only.
+    nearest : bool
+        Find each foreground sample's nearest part (``coverage_part``).
+    dtype : numpy dtype
+        Of the point-to-part distances (float32: half the time, ~1e-4 px).
     """
     tau = config.truncate_px
     N = len(ends)
     inner = part_points(ends, radii, config.along,
                         np.linspace(-0.6, 0.6, config.across)).reshape(N, -1, 2)
     outline = part_points(ends, radii, config.along, np.array([-1.0, 1.0])).reshape(N, -1, 2)
+    ends_d, radii_d = ends.astype(dtype, copy=False), radii.astype(dtype, copy=False)
     if visible is None:
-        visible = outline_visibility(outline, ends, radii, depth)
+        visible = outline_visibility(outline.astype(dtype, copy=False), ends_d, radii_d, depth)
     K = len(feats.fg_points)
     if K and coverage_part is None:
-        pts = np.broadcast_to(feats.fg_points, (N, K, 2))
-        dist = segment_distance(pts, ends, radii)                          # (N, K, P)
-        nearest = dist.argmin(axis=-1)
-        cov = np.minimum(np.maximum(dist.min(axis=-1), 0), tau)
+        pts = np.broadcast_to(feats.fg_points.astype(dtype, copy=False), (N, K, 2))
+        dist = segment_distance(pts, ends_d, radii_d)                      # (N, K, P)
+        coverage_part = dist.argmin(axis=-1) if nearest else None
+        cov = np.minimum(np.maximum(dist.min(axis=-1), 0), tau).astype(float)
     elif K:
-        nearest = coverage_part
         rows = np.arange(N)[:, None]
         one = segment_distance(np.broadcast_to(feats.fg_points, (N, K, 2)).reshape(-1, 1, 2),
-                               ends[rows, nearest].reshape(-1, 1, 2, 2),
-                               radii[rows, nearest].reshape(-1, 1, 2))     # (N K, 1, 1)
+                               ends[rows, coverage_part].reshape(-1, 1, 2, 2),
+                               radii[rows, coverage_part].reshape(-1, 1, 2))  # (N K, 1, 1)
         cov = np.minimum(np.maximum(one.reshape(N, K), 0), tau)
     else:
-        cov, nearest = np.zeros((N, 0)), np.zeros((N, 0), int)
+        cov, coverage_part = np.zeros((N, 0)), np.zeros((N, 0), int)
     return PointDistances(
         silhouette=np.minimum(lookup(feats.fg_dist, inner, tau), tau),
         edge=np.minimum(lookup(feats.edge_dist, outline, tau), tau),
-        visible=visible, coverage=cov, coverage_part=nearest,
+        visible=visible, coverage=cov, coverage_part=coverage_part,
         bad=~np.all(np.isfinite(ends), axis=(1, 2, 3)))
 
 
@@ -360,7 +368,7 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
     N, D = Y_steps.shape[:2]
     ends, radii, depth = projected_parts(Y, camera)
     P = ends.shape[1]
-    d0 = part_distances(ends, radii, feats, config, _bilinear, depth=depth)
+    d0 = part_distances(ends, radii, feats, config, _bilinear, depth=depth, nearest=True)
     r0 = _weighted_residuals(d0, config)
     theta = np.concatenate([ends.reshape(N, P, 4), radii], axis=-1)            # (N, P, 6)
     ends_s, radii_s, _ = projected_parts(Y_steps.reshape(N * D, -1), camera)
