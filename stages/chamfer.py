@@ -82,7 +82,7 @@ def chamfer_features(fg: np.ndarray, edge_dist: np.ndarray, config: ChamferConfi
     ys, xs = np.nonzero(mask)
     k = min(config.coverage_points, len(xs))
     pick = rng.choice(len(xs), size=k, replace=False) if k else np.zeros(0, int)
-    pts = np.stack([xs[pick], ys[pick]], axis=-1).astype(float) + 0.5
+    pts = np.stack([xs[pick], ys[pick]], axis=-1).astype(float)   # pixel centres (OpenCV)
     return ChamferFeatures(fg_dist.astype(np.float32), np.asarray(edge_dist, np.float32), pts)
 
 
@@ -172,10 +172,11 @@ def segment_distance(points: np.ndarray, ends: np.ndarray, radii: np.ndarray
 
 
 def _lookup(image: np.ndarray, pts: np.ndarray, outside: float) -> np.ndarray:
-    """Nearest-pixel values of ``image`` at points (..., 2); ``outside`` off the image."""
+    """Nearest-pixel values of ``image`` at points (..., 2) (pixel i centred at i, as
+    :meth:`stages.body.camera.Camera.project`); ``outside`` off the image."""
     H, W = image.shape
-    x = np.floor(np.nan_to_num(pts[..., 0], nan=-1.0)).astype(int)
-    y = np.floor(np.nan_to_num(pts[..., 1], nan=-1.0)).astype(int)
+    x = np.floor(np.nan_to_num(pts[..., 0], nan=-2.0) + 0.5).astype(int)
+    y = np.floor(np.nan_to_num(pts[..., 1], nan=-2.0) + 0.5).astype(int)
     ok = (x >= 0) & (x < W) & (y >= 0) & (y < H)
     out = np.full(pts.shape[:-1], outside, np.float64)
     out[ok] = image[y[ok], x[ok]]
@@ -208,12 +209,12 @@ def outline_visibility(points: np.ndarray, ends: np.ndarray, radii: np.ndarray,
 
 
 def _bilinear(image: np.ndarray, pts: np.ndarray, outside: float) -> np.ndarray:
-    """Bilinear values of ``image`` at points (..., 2) (pixel centres at i + 0.5), so
-    the residuals of :func:`chamfer_residuals` are smooth in the pose; ``outside`` off
-    the image."""
+    """Bilinear values of ``image`` at points (..., 2) (pixel i centred at i), so the
+    residuals of :func:`chamfer_residuals` are smooth in the pose; ``outside`` off the
+    image."""
     H, W = image.shape
-    x = np.nan_to_num(pts[..., 0], nan=-10.0) - 0.5
-    y = np.nan_to_num(pts[..., 1], nan=-10.0) - 0.5
+    x = np.nan_to_num(pts[..., 0], nan=-10.0)
+    y = np.nan_to_num(pts[..., 1], nan=-10.0)
     ok = (x >= 0) & (x <= W - 1) & (y >= 0) & (y <= H - 1)
     x, y = np.clip(x, 0, W - 1.001), np.clip(y, 0, H - 1.001)
     x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)

@@ -438,3 +438,21 @@ def test_smoothing_ends_and_short_clips():
     ends = np.sqrt(np.mean(s[:, [0, -1]] ** 2))
     middle = np.sqrt(np.mean(s[:, 15:25] ** 2))
     assert ends < 0.75 and middle < 0.35                      # raw: 1.0
+
+
+def test_chamfer_maps_are_read_at_the_cameras_pixel_centres():
+    # Camera.project puts pixel (u, v)'s centre at integer (u, v) (OpenCV); the distance
+    # maps must be read so, or every pose is fitted half a pixel off
+    img = np.zeros((20, 30), np.float32)
+    img[7, 12] = 1.0
+    pts = np.array([[12.0, 7.0], [12.4, 6.6], [11.6, 7.4], [12.6, 7.0], [13.0, 8.0]])
+    np.testing.assert_array_equal(chamfer._lookup(img, pts, -1.0), [1, 1, 1, 0, 0])
+    np.testing.assert_allclose(chamfer._bilinear(img, pts[:1], -1.0), [1.0])
+    np.testing.assert_allclose(chamfer._bilinear(img, np.array([[12.5, 7.0], [12.0, 7.25]]),
+                                                 -1.0), [0.5, 0.75])
+    fg = np.zeros((20, 30))
+    fg[7, 12] = 1.0
+    cf = chamfer.chamfer_features(fg, np.zeros((20, 30)), chamfer.ChamferConfig(),
+                                  np.random.default_rng(0))
+    np.testing.assert_array_equal(cf.fg_points, [[12.0, 7.0]])
+    assert cf.fg_dist[7, 12] == 0 and abs(cf.fg_dist[7, 14] - 2) < 0.1
