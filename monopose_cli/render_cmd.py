@@ -63,6 +63,13 @@ def register(app: typer.Typer) -> None:
         clutter: bool = typer.Option(True, "--clutter/--no-clutter",
                                      help="Furniture and wall items."),
         jpeg_quality: int = typer.Option(95, "--jpeg-quality", help="MJPG quality 1..100."),
+        body: str = typer.Option("cylinders", "--body", help="The person's shape: "
+                                 "cylinders (the body model's) or capsules (a sphere on "
+                                 "either end of each)."),
+        girth: float = typer.Option(1.0, "--girth", help="The body's radii times this "
+                                    "(0.5..2)."),
+        shadow: float = typer.Option(0.0, "--shadow", help="Darkening of the person's "
+                                     "shadow on the floor, 0 (none) .. 1."),
     ):
         """Render a mocap clip into a sequence folder: video.avi (MJPG), background.png,
         camera.json and truth.h5 (markers, markers2d, visible, the 2D states X, the
@@ -75,7 +82,8 @@ def register(app: typer.Typer) -> None:
                               skin=parse_rgb(skin, "--skin"), noise_sigma=noise_sigma,
                               blur_sigma=blur_sigma, illumination=illumination,
                               distractors=distractors, clutter=clutter, seed=seed,
-                              jpeg_quality=jpeg_quality)
+                              jpeg_quality=jpeg_quality, body=body, girth=girth,
+                              shadow=shadow)
         r = render_job.render_sequence(clip, out, config, camera_file=camera,
                                        azimuth=azimuth, elevation=elevation,
                                        distance=distance, size=render_job.parse_size(size),

@@ -24,8 +24,9 @@ from .body.skeleton import (GAMMA, JOINTS, MARKER_NAMES, N_PARTS, PART_AXES, PAR
                             XI, forward_kinematics, theta_slice)
 from .body.state2d import states_from_pose
 from .errors import ConfigError
-from .render_person import (PART_CLOTHING, PersonLayer, body_ends, cylinder_entry,
-                            cylinder_outline, pixel_windows, rasterise_person)
+from .render_person import (BODIES, PART_CLOTHING, PersonLayer, body_ends, body_outline,
+                            cylinder_entry, cylinder_outline, pixel_windows,
+                            rasterise_person)
 from .render_scene import (Illumination, SensorNoise, apply_gain, build_scene,
                            draw_distractors, make_distractors, optics_blur, pixel_rays)
 
@@ -72,6 +73,14 @@ class RenderConfig:
         Same seed, same video (every random choice derives from it).
     jpeg_quality : int
         MJPG quality of video.avi, 1..100.
+    body : {"cylinders", "capsules"}
+        The person's shape: the model's tapered cylinders, or capsules (each cylinder
+        with a sphere on either end), to test the pipeline on a body unlike its model.
+    girth : float
+        The body's radii times this (0.5..2).
+    shadow : float
+        Darkening of the person's cast shadow on the floor, 0 (none) .. 1 (black),
+        from the light that shades the person; the background plate has none.
     """
 
     shirt: tuple = (180, 45, 40)
@@ -84,6 +93,9 @@ class RenderConfig:
     clutter: bool = True
     seed: int = 0
     jpeg_quality: int = 95
+    body: str = "cylinders"
+    girth: float = 1.0
+    shadow: float = 0.0
 
     def __post_init__(self):
         for name in ("shirt", "trousers", "skin"):
@@ -98,6 +110,12 @@ class RenderConfig:
                               f"{self.jpeg_quality!r}")
         if not isinstance(self.seed, (int, np.integer)) or self.seed < 0:
             raise ConfigError(f"--seed: must be a non-negative integer, got {self.seed!r}")
+        if self.body not in BODIES:
+            raise ConfigError(f"--body: must be one of {', '.join(BODIES)}, got {self.body!r}")
+        for name, lo, hi in (("girth", 0.5, 2.0), ("shadow", 0.0, 1.0)):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                raise ConfigError(f"--{name}: must be in [{lo:g}, {hi:g}], got {v!r}")
 
     def to_dict(self) -> dict:
         return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)
@@ -415,7 +433,9 @@ class SequenceRenderer:
         H, W = camera.height, camera.width
         self.points = forward_kinematics(self.Y).points                   # (T, 16, 3)
         self.ends = body_ends(self.points)                                # (T, P, 2, 3)
-        self.windows = pixel_windows(cylinder_outline(self.ends), camera)  # (T, P, 4)
+        self.radii = PART_RADII * config.girth                            # (P, 2)
+        self.windows = pixel_windows(body_outline(self.ends, self.radii, config.body),
+                                     camera)                              # (T, P, 4)
         self.rays = pixel_rays(camera)                                    # (H, W, 3)
         self.colours = np.array([config.bgr(c) for c in PART_CLOTHING])   # (P, 3)
         self.light = camera.R @ LIGHT
@@ -440,7 +460,7 @@ class SequenceRenderer:
         """The person's z-buffer layer of frame i."""
         ends_cam = self.camera.to_camera(self.ends[i])
         return rasterise_person(ends_cam, self.windows[i], self.rays, self.colours,
-                                self.light)
+                                self.light, self.radii, self.config.body)
 
     def render(self, i: int) -> Frame:
         """Frame i."""
@@ -452,6 +472,9 @@ class SequenceRenderer:
             depth = depth.copy()
             draw_distractors(image, depth, self.distractors, time, self.camera, self.rays,
                              self.light)
+        if self.config.shadow > 0:
+            cast_shadow(image, self.ends[i], self.radii, self.camera, self._floor(),
+                        self.config.shadow)
         layer = self.person(i)
         win = layer.window
         shown = (layer.part >= 0) & (layer.depth < depth[win])
@@ -462,10 +485,42 @@ class SequenceRenderer:
         image = optics_blur(image, self.config.blur_sigma)
         return Frame(image=self.noise.add(image, rng), person=layer)
 
+    def _floor(self) -> np.ndarray:
+        """Pixels (H, W) bool where the empty scene shows the floor (y = 0)."""
+        if not hasattr(self, "_floor_mask"):
+            D = self.rays @ self.camera.R          # world ray directions R^T d, (H, W, 3)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                t = -self.camera.centre[1] / D[..., 1]
+            self._floor_mask = (t > 0) & (np.abs(t - self.scene.depth) < 0.01 * t)
+        return self._floor_mask
+
     def frames(self) -> Iterator[Frame]:
         """All frames in order."""
         for i in range(len(self)):
             yield self.render(i)
+
+
+def cast_shadow(image: np.ndarray, ends: np.ndarray, radii: np.ndarray, camera: Camera,
+                floor: np.ndarray, strength: float, light: np.ndarray = LIGHT) -> None:
+    """Darken, in place, the floor pixels in the person's shadow.
+
+    Each part's cap circles are projected along the light onto the floor y = 0,
+    P' = P - (P_y / l_y) l, then into the image; the union of their convex hulls,
+    its edge softened by a 1.5 px Gaussian, darkens ``image`` (H, W, 3) by up to
+    ``strength`` where ``floor`` (H, W) is True.
+    """
+    import cv2
+    pts = cylinder_outline(ends, radii, 16)                             # (P, 32, 3)
+    on_floor = pts - (pts[..., 1:2] / light[1]) * light
+    uv = camera.project(on_floor)
+    mask = np.zeros(floor.shape, np.float32)
+    for part in uv:
+        if np.all(np.isfinite(part)):
+            hull = cv2.convexHull(np.round(part * 16).astype(np.int32))
+            cv2.fillConvexPoly(mask, hull, 1.0, cv2.LINE_AA, shift=4)
+    mask = cv2.GaussianBlur(mask, (0, 0), 1.5) * floor
+    image[:] = np.clip(image * (1.0 - strength * mask[..., None]) + 0.5, 0, 255
+                       ).astype(np.uint8)
 
 
 def draw_markers(image: np.ndarray, markers2d: np.ndarray, visible: np.ndarray,

@@ -1,5 +1,7 @@
 """The rendered person: the 10 tapered cylinders of the body model (paper §3), ray
-cast per pixel into a z-buffer so that self-occlusion is right.
+cast per pixel into a z-buffer so that self-occlusion is right; or, to test the
+pipeline on a body unlike its own model, capsules (each cylinder with a sphere of its
+end radius on either end) of any girth.
 
 Every part is a closed truncated cone: the axis runs from the proximal point A to the
 distal point B (:data:`stages.body.skeleton.PART_AXES`), the radius grows linearly
@@ -24,7 +26,8 @@ from .body.skeleton import PART_POINT_INDEX, PART_RADII
 PART_CLOTHING = ("shirt", "skin", "shirt", "skin", "shirt", "skin",
                  "trousers", "trousers", "trousers", "trousers")
 
-SIDE, PROXIMAL_CAP, DISTAL_CAP, MISS = 0, 1, 2, -1
+SIDE, PROXIMAL_CAP, DISTAL_CAP, PROXIMAL_SPHERE, DISTAL_SPHERE, MISS = 0, 1, 2, 3, 4, -1
+BODIES = ("cylinders", "capsules")
 _NEAR = 1e-3   # metres: hits closer than this to the camera centre are ignored
 
 
@@ -97,6 +100,30 @@ def cylinder_entry(d: np.ndarray, A: np.ndarray, B: np.ndarray, r0: np.ndarray,
     return t, kind
 
 
+def sphere_entry(d: np.ndarray, C: np.ndarray, r: float) -> np.ndarray:
+    """Depth (...,) where rays d (..., 3) = (x, y, 1) enter the sphere (C, r), camera
+    coordinates; ``inf`` where they miss. |t d - C|^2 = r^2."""
+    a = np.einsum("...i,...i->...", d, d)
+    beta = -(d @ C)
+    disc = beta * beta - a * (C @ C - r * r)
+    t = (-beta - np.sqrt(np.maximum(disc, 0))) / a
+    return np.where((disc >= 0) & (t > _NEAR), t, np.inf)
+
+
+def capsule_entry(d: np.ndarray, A: np.ndarray, B: np.ndarray, r0: float, r1: float
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """First intersection of rays with a tapered cylinder and the spheres (A, r0) and
+    (B, r1) on its ends: like :func:`cylinder_entry`, kinds also PROXIMAL_SPHERE and
+    DISTAL_SPHERE."""
+    t, kind = cylinder_entry(d, A, B, r0, r1)
+    for C, r, k in ((A, r0, PROXIMAL_SPHERE), (B, r1, DISTAL_SPHERE)):
+        ts = sphere_entry(d, C, r)
+        nearer = ts < t
+        t = np.where(nearer, ts, t)
+        kind = np.where(nearer, np.int8(k), kind)
+    return t, kind
+
+
 def cylinder_normals(d: np.ndarray, t: np.ndarray, kind: np.ndarray, A: np.ndarray,
                      B: np.ndarray, r0: float, r1: float) -> np.ndarray:
     """Outward unit normals (N, 3) at the hits ``t * d`` (N,) of one tapered cylinder.
@@ -115,6 +142,9 @@ def cylinder_normals(d: np.ndarray, t: np.ndarray, kind: np.ndarray, A: np.ndarr
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     n[kind == PROXIMAL_CAP] = -w
     n[kind == DISTAL_CAP] = w
+    for k, C, r in ((PROXIMAL_SPHERE, A, r0), (DISTAL_SPHERE, B, r1)):
+        on = kind == k
+        n[on] = (t[on, None] * d[on] - C) / r
     return n
 
 
@@ -163,6 +193,19 @@ def cylinder_outline(ends: np.ndarray, radii: np.ndarray = PART_RADII,
     r1 = np.broadcast_to(radii[:, 1], A.shape[:-1])
     return np.concatenate([circle_points(A, B, r0, False, n),
                            circle_points(A, B, r1, True, n)], axis=-2)
+
+
+def body_outline(ends: np.ndarray, radii: np.ndarray = PART_RADII,
+                 body: str = "cylinders", n: int = 32) -> np.ndarray:
+    """Points (..., P, 2n, 3) whose projections bound each part's image: the cap
+    circles, for capsules moved out along the axis by the end spheres' radii (a
+    sphere (A, r) lies within the cylinder of radius r from A - r w to A + r w)."""
+    if body == "cylinders":
+        return cylinder_outline(ends, radii, n)
+    A, B = ends[..., 0, :], ends[..., 1, :]
+    w = (B - A) / np.linalg.norm(B - A, axis=-1, keepdims=True)
+    out = np.stack([A - radii[:, 0, None] * w, B + radii[:, 1, None] * w], axis=-2)
+    return cylinder_outline(out, radii, n)
 
 
 def pixel_windows(outline: np.ndarray, camera: Camera, margin: int = 2) -> np.ndarray:
@@ -226,8 +269,9 @@ class PersonLayer:
 
 def rasterise_person(ends_cam: np.ndarray, windows: np.ndarray, rays: np.ndarray,
                      colours: np.ndarray, light: np.ndarray,
-                     radii: np.ndarray = PART_RADII) -> PersonLayer:
-    """Ray cast the 10 tapered cylinders of one pose into a per-pixel z-buffer.
+                     radii: np.ndarray = PART_RADII, body: str = "cylinders") -> PersonLayer:
+    """Ray cast the 10 tapered cylinders (or capsules) of one pose into a per-pixel
+    z-buffer.
 
     Parameters
     ----------
@@ -241,7 +285,11 @@ def rasterise_person(ends_cam: np.ndarray, windows: np.ndarray, rays: np.ndarray
         BGR colour of each part, 0..255.
     light : ndarray of shape (3,)
         Unit vector towards the light, camera coordinates.
+    radii : ndarray of shape (P, 2)
+        Each part's radii at its two ends, metres.
+    body : {"cylinders", "capsules"}
     """
+    entry = capsule_entry if body == "capsules" else cylinder_entry
     used = windows[:, 0] < windows[:, 1]
     if not used.any():
         return PersonLayer(0, 0, np.full((0, 0), np.inf, np.float32),
@@ -256,7 +304,7 @@ def rasterise_person(ends_cam: np.ndarray, windows: np.ndarray, rays: np.ndarray
         t0, t1, l0, l1 = windows[p]
         d = rays[t0:t1, l0:l1]
         A, B = ends_cam[p]
-        t, kind = cylinder_entry(d, A, B, radii[p, 0], radii[p, 1])
+        t, kind = entry(d, A, B, radii[p, 0], radii[p, 1])
         sl = (slice(t0 - top, t1 - top), slice(l0 - left, l1 - left))
         closer = t < depth[sl]                      # the z-buffer test, per pixel
         if not closer.any():

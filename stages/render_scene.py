@@ -23,7 +23,7 @@ import cv2
 import numpy as np
 
 from .body.camera import Camera
-from .render_person import cylinder_entry, pixel_windows
+from .render_person import cylinder_entry, pixel_windows, sphere_entry
 
 TEXEL = 0.01          # metres per texel of the floor, wall and ceiling textures
 SUPERSAMPLE = 2       # rays per pixel along each axis for the empty scene
@@ -533,16 +533,6 @@ def make_distractors(rng: np.random.Generator, scene: Scene, skin: np.ndarray,
                               colour=np.asarray(colour, float) * rng.uniform(0.9, 1.1),
                               colour2=np.asarray(colour2, float)))
     return out
-
-
-def sphere_entry(d: np.ndarray, C: np.ndarray, r: float) -> np.ndarray:
-    """Depth (...,) where rays d (..., 3) = (x, y, 1) enter the sphere (C, r), camera
-    coordinates; ``inf`` where they miss. |t d - C|^2 = r^2."""
-    a = np.einsum("...i,...i->...", d, d)
-    beta = -(d @ C)
-    disc = beta * beta - a * (C @ C - r * r)
-    t = (-beta - np.sqrt(np.maximum(disc, 0))) / a
-    return np.where((disc >= 0) & (t > 1e-3), t, np.inf)
 
 
 def draw_distractors(image: np.ndarray, depth: np.ndarray, distractors: list, time: float,

@@ -17,7 +17,7 @@ from stages.body import quaternion as quat
 from stages.body import skeleton as sk
 from stages.body.camera import load_camera, orbit_camera
 from stages.body.state2d import states_from_pose
-from stages.render_person import cylinder_entry, cylinder_outline
+from stages.render_person import capsule_entry, cylinder_entry, cylinder_outline
 
 runner = CliRunner()
 CLIP = "walker/turn_left1"
@@ -284,6 +284,71 @@ def test_cylinder_entry_against_ray_marching():
     assert hits > 50
 
 
+def test_capsule_entry_against_ray_marching():
+    # the capsule: points within r(s) of the axis segment's nearest point, or within the
+    # end spheres (A, r0), (B, r1)
+    rng = np.random.default_rng(1)
+    steps = np.arange(0.5, 6.0, 1e-4)
+    hits = sphere_hits = 0
+    for trial in range(150):
+        A = rng.normal(0, 0.3, 3) + [0, 0, 3]
+        B = A + rng.normal(0, 0.3, 3)
+        r0, r1 = rng.uniform(0.03, 0.15, 2)
+        L = np.linalg.norm(B - A)
+        w = (B - A) / L
+        # aim near the middle, or beyond an end cap, where only the end sphere is hit
+        u = rng.uniform(0.4, 0.8)
+        beyond = A - u * r0 * w if trial % 2 else B + u * r1 * w
+        aim = beyond if trial % 3 else (A + B) / 2 + rng.normal(0, 0.05, 3)
+        d = aim / aim[2]
+        rel = steps[:, None] * d - A
+        s = rel @ w
+        in_cyl = (s >= 0) & (s <= L) & \
+            (np.linalg.norm(rel - s[:, None] * w, axis=1) <= r0 + (r1 - r0) * s / L)
+        in_a = np.linalg.norm(rel, axis=1) <= r0
+        in_b = np.linalg.norm(steps[:, None] * d - B, axis=1) <= r1
+        inside = in_cyl | in_a | in_b
+        t, kind = capsule_entry(d, A, B, np.float64(r0), np.float64(r1))
+        if inside.any():
+            hits += 1
+            first = np.argmax(inside)
+            assert abs(t - steps[first]) < 2e-4 and kind >= 0
+            sphere_hits += not in_cyl[first]
+        else:
+            assert np.isinf(t) and kind == -1
+    assert hits > 50 and sphere_hits > 20, (hits, sphere_hits)
+
+
+def test_capsules_girth_and_shadow():
+    # capsules cover the cylinders and more; a greater girth more still; the shadow
+    # darkens floor pixels near the feet only, and not the background plate
+    clip = clip_poses()
+    Y = clip.Y[:1]
+    cam = render.default_camera(clip.Y, width=320, height=240)
+    base = dict(noise_sigma=0, blur_sigma=0)
+    masks = {}
+    for name, cfg in (("cyl", {}), ("caps", {"body": "capsules"}),
+                      ("thick", {"body": "capsules", "girth": 1.3})):
+        masks[name] = render.SequenceRenderer(Y, cam, clip.fps, render.RenderConfig(
+            **base, **cfg)).render(0).person_mask()
+    assert np.all(masks["caps"] >= masks["cyl"]) and masks["caps"].sum() > masks["cyl"].sum()
+    assert np.all(masks["thick"] >= masks["caps"])
+    assert masks["thick"].sum() > 1.15 * masks["caps"].sum()
+    plain = render.SequenceRenderer(Y, cam, clip.fps, render.RenderConfig(**base))
+    shaded = render.SequenceRenderer(Y, cam, clip.fps, render.RenderConfig(**base, shadow=0.6))
+    assert np.array_equal(plain.background(), shaded.background())
+    a, b = plain.render(0), shaded.render(0)
+    darker = (a.image.astype(int) - b.image.astype(int)).max(axis=-1) > 10
+    assert darker.sum() > 30
+    assert not (darker & a.person_mask()).any()
+    assert np.all(shaded._floor()[darker])
+    # near the feet: within a body height's image span below-ish the person
+    ys, xs = np.nonzero(a.person_mask())
+    dy, dx = np.nonzero(darker)
+    assert dy.min() > ys.min() + 0.5 * (ys.max() - ys.min())
+    assert dx.min() > xs.min() - (ys.max() - ys.min()) and dx.max() < xs.max() + (ys.max() - ys.min())
+
+
 # ---------------------------------------------------------------------- reproducible
 def test_same_seed_same_video(tmp_path):
     args = ["render", "--clip", CLIP, "--size", "160x120", "--fps", "10", "--distractors",
@@ -438,6 +503,9 @@ def _camera_file(path: Path, **change) -> Path:
     (["--clip", CLIP, "--distance", "0"], "--distance: must be between"),
     (["--clip", CLIP, "--loops", "0"], "--loops: must be a positive integer"),
     (["--clip", CLIP, "--noise-sigma", "-1"], "--noise-sigma: must be in [0, 50]"),
+    (["--clip", CLIP, "--body", "boxes"], "--body: must be one of cylinders, capsules"),
+    (["--clip", CLIP, "--girth", "3"], "--girth: must be in [0.5, 2]"),
+    (["--clip", CLIP, "--shadow", "-0.1"], "--shadow: must be in [0, 1]"),
 ])
 def test_bad_arguments_are_one_line_errors(tmp_path, args, message):
     cams = {"{skew}": _camera_file(tmp_path / "skew.json",
