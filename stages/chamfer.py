@@ -9,9 +9,11 @@ Chamfer terms, each a mean distance in pixels, read precomputed distance transfo
   the foreground; each reads the distance to the nearest foreground pixel;
 - *coverage*: a fixed sample of foreground pixels should be explained by the body;
   each reads its distance to the nearest projected part (0 inside one);
-- *edges*: points on the two outline sides of each part should lie on image edges;
-  an outline point that falls inside a part nearer to the camera is occluded and
-  carries no evidence (it is left out of that pose's mean).
+- *edges*: points on the two outline sides of each part should lie on image edges
+  (those within ``edge_band_px`` of the foreground: the scene's texture and a cast
+  shadow's outline are not the person's); an outline point that falls inside a part
+  nearer to the camera is occluded and carries no evidence (it is left out of that
+  pose's mean).
 
     log phi(I | Y) = -(w_s D_sil + w_c D_cov + w_e D_edge) / sigma
 
@@ -40,6 +42,10 @@ class ChamferConfig:
     edge_weight: float = 0.5
     fg_threshold: float = 0.5      # p(foreground) above which a pixel is the person's
     coverage_points: int = 200     # foreground pixels sampled for the coverage term
+    edge_band_px: int = 3          # only image edges within this distance (px) of the
+                                   # foreground count: the person's, not the scene's
+                                   # clutter or a shadow's (0: all; chosen on the train
+                                   # renders, with capsules and shadows too)
     along: int = 6                 # sample points along each part's axis
     across: int = 3                # interior sample points across each part
 
@@ -79,6 +85,14 @@ def chamfer_features(fg: np.ndarray, edge_dist: np.ndarray, config: ChamferConfi
         fg_dist = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, 3)
     else:
         fg_dist = np.full(mask.shape, config.truncate_px, np.float32)
+    edge_dist = np.asarray(edge_dist, np.float32)
+    if config.edge_band_px > 0 and mask.any():
+        b = 2 * config.edge_band_px + 1
+        near = cv2.dilate(mask.astype(np.uint8),
+                          cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (b, b))) > 0
+        edges = (edge_dist < 0.5) & near
+        edge_dist = (cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
+                     if edges.any() else np.full(mask.shape, config.truncate_px, np.float32))
     ys, xs = np.nonzero(mask)
     k = min(config.coverage_points, len(xs))
     pick = rng.choice(len(xs), size=k, replace=False) if k else np.zeros(0, int)

@@ -1,5 +1,6 @@
 """3D tracking: forward-backward NBP against the Kalman smoother, the Chamfer likelihood
 on a rendered frame, the temporal model."""
+import cv2
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -456,3 +457,22 @@ def test_chamfer_maps_are_read_at_the_cameras_pixel_centres():
                                   np.random.default_rng(0))
     np.testing.assert_array_equal(cf.fg_points, [[12.0, 7.0]])
     assert cf.fg_dist[7, 12] == 0 and abs(cf.fg_dist[7, 14] - 2) < 0.1
+
+
+def test_edges_away_from_the_foreground_are_left_out():
+    # a person-shaped blob with its outline as edges, and a scene edge far from it:
+    # with the band only the person's edges remain; without it both
+    fg = np.zeros((60, 80))
+    fg[10:50, 20:30] = 1.0
+    edges = np.zeros((60, 80), bool)
+    edges[10:50, 19] = edges[10:50, 30] = True      # the blob's sides
+    edges[5:55, 60] = True                          # the scene's
+    edge_dist = cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
+    rng = np.random.default_rng(0)
+    banded = chamfer.chamfer_features(fg, edge_dist, chamfer.ChamferConfig(edge_band_px=3),
+                                      rng).edge_dist
+    plain = chamfer.chamfer_features(fg, edge_dist, chamfer.ChamferConfig(edge_band_px=0),
+                                     rng).edge_dist
+    assert plain[30, 60] == 0 and banded[30, 60] > 25
+    assert banded[30, 19] == banded[30, 30] == 0
+    np.testing.assert_allclose(banded[:, :40], plain[:, :40], atol=1e-6)
