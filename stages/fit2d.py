@@ -16,7 +16,6 @@ normal equations as a batch of small linear systems.
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from .body import quaternion as quat
 from .body.camera import Camera
@@ -30,19 +29,30 @@ N_DOF = sum(b[2] for b in _BLOCKS)      # 28
 N_POINTS = 16                           # the 15 markers and the head top
 
 
+def _tangent_layout() -> tuple[np.ndarray, np.ndarray]:
+    """For the 25 rotational columns of delta, which of Y's 11 quaternions (Gamma, then
+    the joints) and which local axis each turns (hinges: z only)."""
+    quat_index, axis_index = [], []
+    for q, (name, _, n) in enumerate(_BLOCKS[1:]):
+        axes = [0, 1, 2] if n == 3 else [2]
+        quat_index += [q] * len(axes)
+        axis_index += axes
+    return np.array(quat_index), np.array(axis_index)
+
+
+_QUAT_INDEX, _AXIS_INDEX = _tangent_layout()
+
+
 def apply_delta(Y0: np.ndarray, delta: np.ndarray) -> np.ndarray:
-    """Y0 (+) delta: poses (N, 47) moved by tangent vectors (N, 28)."""
-    Y = Y0.copy()
-    col = 0
-    for name, sl, n in _BLOCKS:
-        d = delta[:, col:col + n]
-        col += n
-        if name == "xi":
-            Y[:, sl] = Y0[:, sl] + d
-            continue
-        rv = d if n == 3 else np.concatenate([np.zeros((len(d), 2)), d], axis=1)
-        dq = quat.from_rotation(Rotation.from_rotvec(rv))
-        Y[:, sl] = quat.multiply(Y0[:, sl], dq)
+    """Y0 (+) delta: poses (N, 47) moved by tangent vectors (N, 28): the root moved by
+    delta[:, :3], each quaternion q turned in its local frame, q * exp(rv / 2)."""
+    N = len(Y0)
+    Y = np.empty_like(Y0, dtype=float)
+    Y[:, XI] = Y0[:, XI] + delta[:, :3]
+    rv = np.zeros((N, 11, 3))
+    rv[:, _QUAT_INDEX, _AXIS_INDEX] = delta[:, 3:]
+    q = quat.multiply(Y0[:, 3:].reshape(N, 11, 4), quat.from_rotvec(rv))
+    Y[:, 3:] = q.reshape(N, 44)
     return Y
 
 

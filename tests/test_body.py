@@ -106,6 +106,12 @@ def test_quaternion_helpers():
     assert np.all(np.sum(quat.align_signs(q, ref) * ref, axis=1) >= 0)
     np.testing.assert_allclose(quat.about_z(np.pi)[..., [0, 3]], [0, 1], atol=1e-12)
     np.testing.assert_allclose(quat.align_signs(-q), quat.align_signs(q))
+    # rotation vectors of all sizes, tiny ones (the series) included, against scipy
+    rv = rng.normal(size=(7, 3)) * np.array([3.0, 1.0, 0.1, 1e-3, 1e-7, 1e-9, 0.0])[:, None]
+    from scipy.spatial.transform import Rotation
+    np.testing.assert_allclose(quat.from_rotvec(rv),
+                               quat.from_rotation(Rotation.from_rotvec(rv)), atol=1e-15)
+    assert quat.from_rotvec(rv.reshape(7, 1, 3)).shape == (7, 1, 4)
 
 
 CAM = {"width": 640, "height": 480, "K": [[500, 0, 320], [0, 400, 240], [0, 0, 1]],

@@ -38,6 +38,18 @@ def from_matrix(m: np.ndarray) -> np.ndarray:
     return from_rotation(Rotation.from_matrix(m.reshape(-1, 3, 3))).reshape(*shape, 4)
 
 
+def from_rotvec(rv: np.ndarray) -> np.ndarray:
+    """w-first unit quaternions (..., 4) of rotation vectors (..., 3) (axis * angle):
+    q = (cos(theta / 2), sin(theta / 2) rv / theta), with the series of
+    sin(theta / 2) / theta near 0. Pure numpy, for many small batches."""
+    rv = np.asarray(rv, dtype=float)
+    theta = np.sqrt(np.einsum("...i,...i->...", rv, rv))
+    small = theta < 1e-6
+    scale = np.where(small, 0.5 - theta ** 2 / 48.0,
+                     np.sin(theta / 2) / np.where(small, 1.0, theta))
+    return np.concatenate([np.cos(theta / 2)[..., None], scale[..., None] * rv], axis=-1)
+
+
 def about_z(angle: np.ndarray) -> np.ndarray:
     """Quaternions (..., 4) of rotations by ``angle`` radians about the local z axis."""
     angle = np.asarray(angle, dtype=float)
