@@ -97,7 +97,7 @@ def chamfer_features(fg: np.ndarray, edge_dist: np.ndarray, config: ChamferConfi
     k = min(config.coverage_points, len(xs))
     pick = rng.choice(len(xs), size=k, replace=False) if k else np.zeros(0, int)
     pts = np.stack([xs[pick], ys[pick]], axis=-1).astype(float)   # pixel centres (OpenCV)
-    return ChamferFeatures(fg_dist.astype(np.float32), np.asarray(edge_dist, np.float32), pts)
+    return ChamferFeatures(fg_dist.astype(np.float32), edge_dist, pts)
 
 
 # ------------------------------------------------------------------ projection
@@ -362,8 +362,7 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
     with the first factor by forward differences of the residuals in each of the six
     part parameters (all parts moved at once: 6 evaluations, not one per pose
     parameter; the visibility of the outline and the part nearest to each foreground
-    sample held fixed) and the second by forward
-    differences of the projection alone.
+    sample held fixed) and the second by forward differences of the projection alone.
 
     Parameters
     ----------

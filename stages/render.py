@@ -447,6 +447,8 @@ class SequenceRenderer:
                             if config.distractors else [])
         self.illumination = Illumination.random(extra_rng) if config.illumination else None
         self.noise = SensorNoise(noise_rng, config.noise_sigma, H, W)
+        self.floor = floor_pixels(self.rays, camera, self.scene.depth) \
+            if config.shadow > 0 else None                                # (H, W) or None
 
     def __len__(self) -> int:
         return len(self.Y)
@@ -472,8 +474,8 @@ class SequenceRenderer:
             depth = depth.copy()
             draw_distractors(image, depth, self.distractors, time, self.camera, self.rays,
                              self.light)
-        if self.config.shadow > 0:
-            cast_shadow(image, self.ends[i], self.radii, self.camera, self._floor(),
+        if self.floor is not None:
+            cast_shadow(image, self.ends[i], self.radii, self.camera, self.floor,
                         self.config.shadow)
         layer = self.person(i)
         win = layer.window
@@ -485,19 +487,19 @@ class SequenceRenderer:
         image = optics_blur(image, self.config.blur_sigma)
         return Frame(image=self.noise.add(image, rng), person=layer)
 
-    def _floor(self) -> np.ndarray:
-        """Pixels (H, W) bool where the empty scene shows the floor (y = 0)."""
-        if not hasattr(self, "_floor_mask"):
-            D = self.rays @ self.camera.R          # world ray directions R^T d, (H, W, 3)
-            with np.errstate(divide="ignore", invalid="ignore"):
-                t = -self.camera.centre[1] / D[..., 1]
-            self._floor_mask = (t > 0) & (np.abs(t - self.scene.depth) < 0.01 * t)
-        return self._floor_mask
-
     def frames(self) -> Iterator[Frame]:
         """All frames in order."""
         for i in range(len(self)):
             yield self.render(i)
+
+
+def floor_pixels(rays: np.ndarray, camera: Camera, scene_depth: np.ndarray) -> np.ndarray:
+    """Pixels (H, W) bool where the empty scene shows the floor y = 0: the ray's floor
+    hit t = -C_y / D_y (D = R^T d, so t is the camera depth) is the scene's depth."""
+    D = rays @ camera.R
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = -camera.centre[1] / D[..., 1]
+    return (t > 0) & (np.abs(t - scene_depth) < 0.01 * t)
 
 
 def cast_shadow(image: np.ndarray, ends: np.ndarray, radii: np.ndarray, camera: Camera,

@@ -341,7 +341,7 @@ def test_capsules_girth_and_shadow():
     darker = (a.image.astype(int) - b.image.astype(int)).max(axis=-1) > 10
     assert darker.sum() > 30
     assert not (darker & a.person_mask()).any()
-    assert np.all(shaded._floor()[darker])
+    assert np.all(shaded.floor[darker]) and plain.floor is None
     # near the feet: within a body height's image span below-ish the person
     ys, xs = np.nonzero(a.person_mask())
     dy, dx = np.nonzero(darker)
