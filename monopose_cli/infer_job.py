@@ -59,8 +59,8 @@ def ensure_models(cfg: ActionConfig, models_dir: Path, mocap: Path) -> tuple[Pat
 def run_infer(video: Path, camera: Path, background: Path | None, cfg: ActionConfig,
               out: Path, models_dir: Path, mocap: Path, n_jobs: int = -1,
               force: bool = False, progress: bool = True) -> dict:
-    """The four inference stages on one video; returns where the results are and the
-    seconds each stage took."""
+    """The four inference stages on one video; returns where the results are, the
+    seconds each stage took and the track's image fit (``track_job.fit_summary``)."""
     moe_path, limbs_path = ensure_models(cfg, Path(models_dir), Path(mocap))
     seconds = {}
     t0 = time.perf_counter()
@@ -75,8 +75,10 @@ def run_infer(video: Path, camera: Path, background: Path | None, cfg: ActionCon
             ("track", lambda: run_track(out, moe_path, cfg.track, cfg.chamfer, n_jobs, force,
                                         progress))):
         t0 = time.perf_counter()
-        step()
+        last = step()
         seconds[name] = time.perf_counter() - t0
     total = sum(seconds.values())
+    fit = {k: last[k] for k in ("fit_median_px", "poor_frames", "fit_frames") if k in last}
     return {"out": str(out), "frames": n, "seconds": seconds, "total_seconds": total,
-            "track": str(Path(out) / "track.h5"), "models": [str(moe_path), str(limbs_path)]}
+            "track": str(Path(out) / "track.h5"), "models": [str(moe_path), str(limbs_path)],
+            **fit}

@@ -24,6 +24,13 @@ def _truth_line(run: Path, truth: Path) -> str:
     return "against the truth: " + "; ".join(parts)
 
 
+def _echo_fit(r: dict) -> None:
+    """The track's image-fit line, and a warning on stderr when many frames fit badly."""
+    from .track_job import fit_lines
+    for line, warning in fit_lines(r):
+        typer.echo(line, err=warning)
+
+
 def register(app: typer.Typer) -> None:
     """Add ``track`` and ``infer`` to ``app``."""
 
@@ -57,6 +64,7 @@ def register(app: typer.Typer) -> None:
         with use_backend(backend, scheduler):
             r = run_track(run, model, cfg.track, cfg.chamfer, jobs, force, not quiet)
         typer.echo(f"{'reused' if r['cached'] else 'wrote'} {r['out']} ({r['frames']} frames)")
+        _echo_fit(r)
         if truth is not None:
             typer.echo(_truth_line(run, truth))
 
@@ -98,5 +106,6 @@ def register(app: typer.Typer) -> None:
                    f"proposals.h5")
         typer.echo(f"inferred {r['frames']} frames in {r['total_seconds']:.1f} s "
                    f"({r['frames'] / max(r['total_seconds'], 1e-9):.2f} frames/s)")
+        _echo_fit(r)
         if truth is not None:
             typer.echo(_truth_line(out, truth))

@@ -180,7 +180,8 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     inputs = moe_hash + artifacts.file_hash(model_path)
     out = run_dir / OUT_NAME
     if not force and up_to_date(out, STAGE, cfg, inputs, len(expected)):
-        return {"out": str(out), "frames": len(expected), "cached": True}
+        return {"out": str(out), "frames": len(expected), "cached": True,
+                **fit_summary(read_image_px(out))}
     if out.exists() and not force:
         print(f"{out}: made with another config or inputs; recomputing", file=sys.stderr)
     feats = frame_features(video, background, info.n_frames, chamfer_config, config.seed,
@@ -223,8 +224,51 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
         res.pose = smooth_and_refit(res.pose, camera, feats, person, chamfer_config, config,
                                     fps, jobs, progress, stance)
         res.log_likelihood = loglik.frames(res.pose[:, None])[:, 0]
-    write_track(out, res, cfg, inputs, fps, chosen_smoothed(smoothed, path, camera), path)
-    return {"out": str(out), "frames": len(expected), "cached": False}
+    image_px = np.array([chamfer.mean_distance(res.pose[t][None], camera, feats[t],
+                                               chamfer_config)[0] if person[t] else np.nan
+                         for t in range(len(res.pose))])
+    write_track(out, res, cfg, inputs, fps, chosen_smoothed(smoothed, path, camera), path,
+                image_px)
+    return {"out": str(out), "frames": len(expected), "cached": False,
+            **fit_summary(image_px)}
+
+
+#: A frame whose tracked pose is on average this far (px) from explaining its image
+#: (chamfer.mean_distance) is poorly explained: well-tracked rendered walks give
+#: 0.3-0.4 px (at most 3 px in a frame), tracks that lost the person 5 px and more.
+POOR_FIT_PX = 2.0
+
+
+def fit_summary(image_px: np.ndarray | None) -> dict:
+    """``fit_median_px``, ``poor_frames`` (above POOR_FIT_PX) and ``fit_frames`` of the
+    per-frame image fit (NaN: no person); empty for a track.h5 without it."""
+    if image_px is None:
+        return {}
+    ok = np.isfinite(image_px)
+    return {"fit_median_px": float(np.median(image_px[ok])) if ok.any() else float("nan"),
+            "poor_frames": int(np.sum(image_px[ok] > POOR_FIT_PX)),
+            "fit_frames": int(ok.sum())}
+
+
+def read_image_px(path: Path) -> np.ndarray | None:
+    """track.h5's per-frame ``image_px``, if it has one."""
+    with h5py.File(path, "r") as f:
+        return f["image_px"][()] if "image_px" in f else None
+
+
+def fit_lines(r: dict) -> list[tuple[str, bool]]:
+    """What to print of a track's image fit: (line, is_warning) pairs."""
+    if "poor_frames" not in r:
+        return []
+    lines = [(f"image fit: median {r['fit_median_px']:.2f} px from explaining the frame; "
+              f"{r['poor_frames']} of {r['fit_frames']} frames above {POOR_FIT_PX:g} px",
+              False)]
+    if r["poor_frames"] > 0.1 * max(r["fit_frames"], 1):
+        lines.append((f"track: warning: {r['poor_frames']} of {r['fit_frames']} frames are "
+                      f"poorly explained by the tracked pose: the 3D poses there are not to "
+                      f"be trusted; check the foreground (clothes like the background, other "
+                      f"moving people) and the camera file", True))
+    return lines
 
 
 def smooth_and_refit(pose: np.ndarray, camera, feats: list, person: np.ndarray,
@@ -310,12 +354,14 @@ def chosen_smoothed(smoothed: np.ndarray, path: np.ndarray, camera) -> np.ndarra
 
 
 def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
-                fps: float, smoothed: np.ndarray, run: np.ndarray) -> None:
+                fps: float, smoothed: np.ndarray, run: np.ndarray,
+                image_px: np.ndarray) -> None:
     """The FORMATS.md tracking artifact, written atomically: ``pose`` and ``markers3d``
     are the reported poses (fitted, combined, smoothed and refitted), ``smoothed/pose``
     the chosen candidates before the image fit, ``smoothed/run`` which candidate each frame took: 0 … R - 1 the smoother
     runs (R = ``track.restarts``), R the MoE expected pose (``track.moe_candidate``),
-    K + k the depth mirror of candidate k (``track.heading``; K candidates before)."""
+    K + k the depth mirror of candidate k (``track.heading``; K candidates before);
+    ``image_px`` each frame's image fit (:func:`stages.chamfer.mean_distance`)."""
     markers = forward_kinematics(res.pose).markers * 1e3
     with artifacts.atomic_h5(out) as f:
         artifacts.stamp(f, STAGE, cfg, inputs)
@@ -330,4 +376,8 @@ def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
         f.create_dataset("log_likelihood", data=res.log_likelihood)
         f.create_dataset("smoothed/pose", data=smoothed)
         f.create_dataset("smoothed/run", data=run.astype(np.int16))
+        d = f.create_dataset("image_px", data=image_px.astype(np.float32))
+        d.attrs["meaning"] = ("per frame: the reported pose's mean Chamfer distance to "
+                              "explaining the image, px (chamfer.mean_distance); NaN: no "
+                              "person")
         f.create_dataset("done", data=np.ones(len(res.pose), bool))

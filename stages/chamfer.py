@@ -436,6 +436,17 @@ def chamfer_costs(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
     return {k: np.where(d.bad, config.truncate_px, v) for k, v in costs.items()}
 
 
+def mean_distance(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
+                  config: ChamferConfig = ChamferConfig()) -> np.ndarray:
+    """How far, on average, poses Y (N, 47) are from explaining the frame, in pixels:
+    the Chamfer terms' weighted mean (w_s D_sil + w_c D_cov + w_e D_edge) / (w_s + w_c
+    + w_e), shape (N,). Well-tracked frames of a rendered walk: 0.3-0.4 px; a track
+    that lost the person (a camouflaged body, a passer-by): 5 px and more."""
+    c = chamfer_costs(Y, camera, feats, config)
+    w = (config.silhouette_weight, config.coverage_weight, config.edge_weight)
+    return (w[0] * c["silhouette"] + w[1] * c["coverage"] + w[2] * c["edge"]) / sum(w)
+
+
 def log_likelihood(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
                    config: ChamferConfig = ChamferConfig()) -> np.ndarray:
     """log phi(I | Y) = -(w_s D_sil + w_c D_cov + w_e D_edge) / sigma, shape (N,)."""

@@ -51,10 +51,14 @@ def test_infer_then_eval_through_the_cli(tmp_path):
         took = f["smoothed/run"][()]
         assert took.shape == (T,) and took.min() >= 0 and took.max() < 6
         assert np.isfinite(f["log_likelihood"][()]).all()
+        image_px = f["image_px"][()]
+        assert image_px.shape == (T,) and np.all(image_px[np.isfinite(image_px)] >= 0)
+    assert "image fit: median" in r.output
     # every stage is cached: a second run recomputes nothing and gives the same poses
     before = {n: (run / n).stat().st_mtime_ns for n in stages}
     r = runner.invoke(app, args)
     assert r.exit_code == 0, r.output
+    assert "image fit: median" in r.output
     assert {n: (run / n).stat().st_mtime_ns for n in stages} == before
     # a changed upstream artifact (here: other proposal scores) re-runs what depends on
     # it, even though its config is the same

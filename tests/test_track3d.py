@@ -476,3 +476,24 @@ def test_edges_away_from_the_foreground_are_left_out():
     assert plain[30, 60] == 0 and banded[30, 60] > 25
     assert banded[30, 19] == banded[30, 30] == 0
     np.testing.assert_allclose(banded[:, :40], plain[:, :40], atol=1e-6)
+
+
+def test_mean_distance_and_the_poor_fit_warning(rendered):
+    # the weighted mean of the three Chamfer terms: well under a pixel at the true pose,
+    # many pixels for the pose moved off its silhouette; frames above POOR_FIT_PX warn
+    Y, cam, cf = rendered
+    from monopose_cli.track_job import POOR_FIT_PX, fit_lines, fit_summary
+    cc = chamfer.ChamferConfig()
+    moved = Y.copy()
+    moved[0] += 0.5                                   # half a metre aside
+    poses = np.stack([Y, moved])
+    d = chamfer.mean_distance(poses, cam, cf, cc)
+    c = chamfer.chamfer_costs(poses, cam, cf, cc)
+    np.testing.assert_allclose(d, (c["silhouette"] + 2 * c["coverage"] + 0.5 * c["edge"]) / 3.5)
+    assert d[0] < 1.0 and d[1] > 2 * POOR_FIT_PX, d
+    good = fit_summary(np.array([0.3, 0.4, np.nan, 0.5]))
+    assert good == {"fit_median_px": 0.4, "poor_frames": 0, "fit_frames": 3}
+    assert [warn for _, warn in fit_lines(good)] == [False]
+    bad = fit_summary(np.array([0.3, 5.0, 6.0, 0.2]))
+    assert bad["poor_frames"] == 2 and [warn for _, warn in fit_lines(bad)] == [False, True]
+    assert fit_lines(fit_summary(None)) == []
