@@ -101,13 +101,15 @@ def chamfer_features(fg: np.ndarray, edge_dist: np.ndarray, config: ChamferConfi
 
 
 # ------------------------------------------------------------------ projection
-def projected_parts(Y: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarray,
-                                                            np.ndarray]:
+def projected_parts(Y: np.ndarray, camera: Camera, points: np.ndarray | None = None
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The ten tapered cylinders of poses Y in the image.
 
     Parameters
     ----------
     Y : ndarray of shape (N, 47)
+    points : ndarray of shape (N, 16, 3), optional
+        Y's forward-kinematics points, when the caller has them already.
 
     Returns
     -------
@@ -118,7 +120,9 @@ def projected_parts(Y: np.ndarray, camera: Camera) -> tuple[np.ndarray, np.ndarr
     depth : ndarray of shape (N, 10)
         Camera depth of each axis midpoint (m); NaN-free only in front of the camera.
     """
-    ends3d = part_endpoints(forward_kinematics(Y).points)              # (N, P, 2, 3)
+    if points is None:
+        points = forward_kinematics(Y).points
+    ends3d = part_endpoints(points)                                    # (N, P, 2, 3)
     z = camera.to_camera(ends3d)[..., 2]                               # (N, P, 2)
     ends = camera.project(ends3d)
     radii = PART_RADII[None] * camera.K[1, 1] / np.maximum(z, 1e-3)
@@ -262,11 +266,13 @@ class PointDistances:
 
 
 def point_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
-                    config: ChamferConfig, lookup=_lookup) -> PointDistances:
+                    config: ChamferConfig, lookup=_lookup,
+                    points: np.ndarray | None = None) -> PointDistances:
     """Every sample point's truncated distance for poses Y (N, 47); ``lookup`` reads
     the distance maps (nearest pixel, or :func:`_bilinear` for smooth residuals; the
-    nearest-pixel likelihood measures the distances to the parts in float32)."""
-    ends, radii, depth = projected_parts(np.atleast_2d(Y), camera)
+    nearest-pixel likelihood measures the distances to the parts in float32; ``points``:
+    Y's forward-kinematics points, if at hand)."""
+    ends, radii, depth = projected_parts(np.atleast_2d(Y), camera, points)
     dtype = np.float32 if lookup is _lookup else np.float64
     return part_distances(ends, radii, feats, config, lookup, depth=depth, dtype=dtype)
 
@@ -334,7 +340,8 @@ def _weighted_residuals(d: PointDistances, config: ChamferConfig) -> np.ndarray:
 
 
 def chamfer_residuals(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
-                      config: ChamferConfig = ChamferConfig()) -> np.ndarray:
+                      config: ChamferConfig = ChamferConfig(),
+                      points: np.ndarray | None = None) -> np.ndarray:
     """The Chamfer terms as one residual vector per pose, for least-squares refinement.
 
     Every sample point's truncated distance (bilinear, so smooth in Y), each term's
@@ -345,12 +352,14 @@ def chamfer_residuals(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
     -------
     ndarray of shape (N, R), pixels
     """
-    return _weighted_residuals(point_distances(Y, camera, feats, config, _bilinear), config)
+    return _weighted_residuals(point_distances(Y, camera, feats, config, _bilinear, points),
+                               config)
 
 
 def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Camera,
                      feats: ChamferFeatures, config: ChamferConfig = ChamferConfig(),
-                     h_px: float = 1e-3) -> np.ndarray:
+                     h_px: float = 1e-3, points: np.ndarray | None = None,
+                     points_steps: np.ndarray | None = None) -> np.ndarray:
     """The Jacobian of :func:`chamfer_residuals` by the chain rule through the parts.
 
     A residual depends on the pose only through one projected part, theta_p = (a, b,
@@ -374,18 +383,20 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
         The size of those steps.
     h_px : float
         Forward-difference step of the part parameters, pixels.
+    points, points_steps : ndarray of shape (N, 16, 3) and (N D, 16, 3), optional
+        The forward-kinematics points of Y and of Y_steps, if at hand.
 
     Returns
     -------
     ndarray of shape (N, D, R): the derivative of each residual along each direction.
     """
     N, D = Y_steps.shape[:2]
-    ends, radii, depth = projected_parts(Y, camera)
+    ends, radii, depth = projected_parts(Y, camera, points)
     P = ends.shape[1]
     d0 = part_distances(ends, radii, feats, config, _bilinear, depth=depth, nearest=True)
     r0 = _weighted_residuals(d0, config)
     theta = np.concatenate([ends.reshape(N, P, 4), radii], axis=-1)            # (N, P, 6)
-    ends_s, radii_s, _ = projected_parts(Y_steps.reshape(N * D, -1), camera)
+    ends_s, radii_s, _ = projected_parts(Y_steps.reshape(N * D, -1), camera, points_steps)
     theta_s = np.concatenate([ends_s.reshape(N, D, P, 4), radii_s.reshape(N, D, P, 2)],
                              axis=-1)
     dtheta = (theta_s - theta[:, None]) / eps                                  # (N, D, P, 6)

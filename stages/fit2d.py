@@ -200,7 +200,8 @@ def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: flo
     config : stages.chamfer.ChamferConfig
     sigma_px : float
         Residuals are divided by it (pixels).
-    prior_residuals : callable ``r_p(Y (n, 47)) -> (n, R)``, or None
+    prior_residuals : callable ``r_p(Y (n, 47), points=(n, 16, 3)) -> (n, R)``, or None
+        Given Y's forward-kinematics points too (computed once for both terms).
 
     Returns
     -------
@@ -209,22 +210,26 @@ def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: flo
     from .chamfer import chamfer_jacobian, chamfer_residuals
 
     def residuals(Y: np.ndarray, rows: np.ndarray) -> np.ndarray:
-        r = chamfer_residuals(Y, camera, feats, config) / sigma_px
+        pts = forward_kinematics(Y).points
+        r = chamfer_residuals(Y, camera, feats, config, pts) / sigma_px
         if prior_residuals is None:
             return r
-        return np.concatenate([r, prior_residuals(Y)], axis=1)
+        return np.concatenate([r, prior_residuals(Y, points=pts)], axis=1)
 
     def jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, rows: np.ndarray
                  ) -> np.ndarray:
         # the Chamfer part by the chain rule through the projected parts; the pose
-        # prior's few residuals by forward differences
-        J = chamfer_jacobian(Y, Y_steps, eps, camera, feats, config) / sigma_px
+        # prior's few residuals by forward differences; the stepped poses' forward
+        # kinematics once for both
+        n, D = Y_steps.shape[:2]
+        flat = Y_steps.reshape(n * D, -1)
+        pts, pts_s = forward_kinematics(Y).points, forward_kinematics(flat).points
+        J = chamfer_jacobian(Y, Y_steps, eps, camera, feats, config, points=pts,
+                             points_steps=pts_s) / sigma_px
         if prior_residuals is None:
             return J
-        n, D = Y_steps.shape[:2]
-        rp = prior_residuals(Y)
-        Jp = (prior_residuals(Y_steps.reshape(n * D, -1)).reshape(n, D, -1)
-              - rp[:, None]) / eps
+        rp = prior_residuals(Y, points=pts)
+        Jp = (prior_residuals(flat, points=pts_s).reshape(n, D, -1) - rp[:, None]) / eps
         return np.concatenate([J, Jp], axis=2)
 
     return refine(Y0, residuals, sigma_prior, n_iter, jacobian=jacobian)

@@ -187,15 +187,17 @@ class Stance:
     balance: float
 
 
-def stance_residuals(Y: np.ndarray, stance: Stance) -> np.ndarray:
+def stance_residuals(Y: np.ndarray, stance: Stance, points: np.ndarray | None = None
+                     ) -> np.ndarray:
     """Whitened stance residuals (N, R <= 3) of poses (N, 47):
 
         r = [(h_low - h) / sigma_g, (pelvis - ankle midpoint)_{x,z} / sigma_b]
 
     A monocular silhouette hardly fixes the depth along the viewing ray; through the
-    calibrated camera the ground contact and the balance over the feet do.
+    calibrated camera the ground contact and the balance over the feet do. ``points``:
+    Y's forward-kinematics points (N, 16, 3), if at hand.
     """
-    pts = forward_kinematics(Y).points
+    pts = forward_kinematics(Y).points if points is None else points
     r = []
     if stance.ground_sigma > 0:
         r.append(((lowest_ankle(pts) - stance.height) / stance.ground_sigma)[:, None])
