@@ -24,11 +24,18 @@ def from_rotation(r: Rotation) -> np.ndarray:
 def to_matrix(q: np.ndarray) -> np.ndarray:
     """Rotation matrices of shape (..., 3, 3) from w-first quaternions (..., 4).
 
-    The quaternions need not be normalised; they are normalised first.
+    The quaternions need not be normalised; they are normalised first (a zero one is
+    the identity). Pure numpy (many small batches: forward kinematics):
+
+        R = I + 2 w [v]x + 2 [v]x^2,  v = (x, y, z)
     """
-    q = np.asarray(q, dtype=float)
-    shape = q.shape[:-1]
-    return to_rotation(q).as_matrix().reshape(*shape, 3, 3)
+    w, x, y, z = np.moveaxis(normalise(q), -1, 0)
+    xx, yy, zz, xy, xz, yz = x * x, y * y, z * z, x * y, x * z, y * z
+    wx, wy, wz = w * x, w * y, w * z
+    return np.stack([1 - 2 * (yy + zz), 2 * (xy - wz), 2 * (xz + wy),
+                     2 * (xy + wz), 1 - 2 * (xx + zz), 2 * (yz - wx),
+                     2 * (xz - wy), 2 * (yz + wx), 1 - 2 * (xx + yy)],
+                    axis=-1).reshape(*w.shape, 3, 3)
 
 
 def from_matrix(m: np.ndarray) -> np.ndarray:

@@ -149,8 +149,9 @@ def forward_kinematics(Y: np.ndarray) -> Kinematics:
     if Y.shape[-1] != Y_DIM:
         raise ValueError(f"pose vectors must have {Y_DIM} entries, got {Y.shape[-1]}")
     n = Y.shape[0]
-    rot = {"root": quat.to_matrix(Y[:, GAMMA])}
-    local = {j: quat.to_matrix(Y[:, theta_slice(j)]) for j in JOINTS}
+    mats = quat.to_matrix(Y[:, 3:].reshape(n, 1 + len(JOINTS), 4))    # Gamma, then joints
+    rot = {"root": mats[:, 0]}
+    local = {j: mats[:, 1 + k] for k, j in enumerate(JOINTS)}
     pos = {"pelvis": Y[:, XI]}
 
     def child(parent_pos, parent_rot, offset):
