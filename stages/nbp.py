@@ -170,8 +170,13 @@ class Proposal:
         return self.states[k] + rng.standard_normal((n, self.states.shape[1])) * self.bandwidth
 
     def log_density(self, x: np.ndarray) -> np.ndarray:
-        z = (x[:, None, :] - self.states[None]) / self.bandwidth
-        log_k = -0.5 * np.sum(z * z, axis=-1) - np.sum(np.log(self.bandwidth)) \
+        """log q(x) at points x (m, D), shape (m,). The squared scaled distances as
+        |x'|^2 + |s'|^2 - 2 x'.s' (x' = x / h, s' = states / h): one matrix product
+        instead of an (m, S, D) difference tensor."""
+        xs, ss = x / self.bandwidth, self.states / self.bandwidth
+        d2 = np.einsum("md,md->m", xs, xs)[:, None] + np.einsum("sd,sd->s", ss, ss)[None] \
+            - 2.0 * (xs @ ss.T)
+        log_k = -0.5 * np.maximum(d2, 0.0) - np.sum(np.log(self.bandwidth)) \
             - 0.5 * x.shape[1] * np.log(2 * np.pi)
         return logsumexp(log_k + normalise_log(self.log_w)[None], axis=1)
 

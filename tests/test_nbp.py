@@ -116,3 +116,18 @@ def test_tree_sample_draws_the_exact_joint():
     code = {x: k for k, x in enumerate(configs)}
     freq = np.bincount([code[tuple(r)] for r in idx], minlength=len(configs)) / n
     np.testing.assert_allclose(freq, exact, atol=4 * np.sqrt(exact.max() / n))
+
+
+def test_proposal_density_against_the_mixture_by_hand():
+    # the kernel density q(x) = sum_s w_s N(x; states_s, diag(h^2)), summed term by term
+    from scipy.stats import multivariate_normal
+    rng = np.random.default_rng(4)
+    states = rng.normal(0, 5.0, (7, 3))
+    h = np.array([0.5, 1.0, 2.0])
+    log_w = rng.normal(0, 1, 7)
+    x = states[[0, 3, 6]] + rng.normal(0, 1, (3, 3))
+    q = nbp.Proposal(states, log_w, h)
+    w = np.exp(log_w) / np.exp(log_w).sum()
+    by_hand = [np.log(sum(w[s] * multivariate_normal(states[s], np.diag(h ** 2)).pdf(p)
+                          for s in range(7))) for p in x]
+    np.testing.assert_allclose(q.log_density(x), by_hand, rtol=1e-10, atol=1e-10)
