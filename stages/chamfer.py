@@ -302,10 +302,14 @@ def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures,
         Of the point-to-part distances (float32: half the time, ~1e-4 px).
     """
     tau = config.truncate_px
-    N = len(ends)
-    inner = part_points(ends, radii, config.along,
-                        np.linspace(-0.6, 0.6, config.across)).reshape(N, -1, 2)
-    outline = part_points(ends, radii, config.along, np.array([-1.0, 1.0])).reshape(N, -1, 2)
+    N, P = ends.shape[:2]
+    # interior points (across -0.6 .. 0.6 of the radius) and outline points (+-1) in one
+    # pass over the parts' axes
+    offsets = np.concatenate([np.linspace(-0.6, 0.6, config.across), [-1.0, 1.0]])
+    pts = part_points(ends, radii, config.along, offsets).reshape(N, P, config.along,
+                                                                  len(offsets), 2)
+    inner = pts[..., :config.across, :].reshape(N, -1, 2)
+    outline = pts[..., config.across:, :].reshape(N, -1, 2)
     ends_d, radii_d = ends.astype(dtype, copy=False), radii.astype(dtype, copy=False)
     if visible is None:
         visible = outline_visibility(outline.astype(dtype, copy=False), ends_d, radii_d, depth)
