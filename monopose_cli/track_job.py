@@ -48,7 +48,7 @@ class FeatureTask:
         out = []
         for t, img in zip(frames, read_frames(self.video, frames)):
             f = compute_features(img, self.background)
-            out.append(chamfer.chamfer_features(f.fg, f.edge_dist, self.config,
+            out.append(chamfer.chamfer_features(f.fg, f.edges, self.config,
                                                 frame_rng(self.seed, t)))
         return out
 
@@ -121,9 +121,10 @@ class FrameLikelihood:
     def __call__(self, t: int, Y: np.ndarray) -> np.ndarray:
         if not self.person[t]:   # no person in the image: the temporal model bridges it
             return np.zeros(len(Y))
-        ll = chamfer.log_likelihood(Y, self.camera, self.feats[t], self.chamfer_config)
+        pts = forward_kinematics(Y).points           # once, for both terms
+        ll = chamfer.log_likelihood(Y, self.camera, self.feats[t], self.chamfer_config, pts)
         if self.stance is not None:
-            ll = ll + track3d.stance_log_prior(Y, self.stance)
+            ll = ll + track3d.stance_log_prior(Y, self.stance, pts)
         return ll
 
     def frames(self, Y: np.ndarray) -> np.ndarray:
@@ -358,8 +359,9 @@ def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
                 image_px: np.ndarray) -> None:
     """The FORMATS.md tracking artifact, written atomically: ``pose`` and ``markers3d``
     are the reported poses (fitted, combined, smoothed and refitted), ``smoothed/pose``
-    the chosen candidates before the image fit, ``smoothed/run`` which candidate each frame took: 0 … R - 1 the smoother
-    runs (R = ``track.restarts``), R the MoE expected pose (``track.moe_candidate``),
+    the chosen candidates before the image fit, ``smoothed/run`` which candidate each
+    frame took: 0 … R - 1 the smoother runs (R = ``track.restarts``), R the MoE
+    expected pose (``track.moe_candidate``),
     K + k the depth mirror of candidate k (``track.heading``; K candidates before);
     ``image_px`` each frame's image fit (:func:`stages.chamfer.mean_distance`)."""
     markers = forward_kinematics(res.pose).markers * 1e3

@@ -69,30 +69,30 @@ class ChamferFeatures:
     fg_points: np.ndarray
 
 
-def chamfer_features(fg: np.ndarray, edge_dist: np.ndarray, config: ChamferConfig,
+def chamfer_features(fg: np.ndarray, edges: np.ndarray, config: ChamferConfig,
                      rng: np.random.Generator) -> ChamferFeatures:
-    """Distance maps of one frame from its foreground probability and edge distances.
+    """Distance maps of one frame from its foreground probability and edge map.
 
     Parameters
     ----------
     fg : ndarray of shape (H, W)
         p(foreground) per pixel.
-    edge_dist : ndarray of shape (H, W)
-        Distance to the nearest Canny edge (:func:`stages.features.edge_distance`).
+    edges : ndarray of shape (H, W), bool
+        The frame's Canny edges (:func:`stages.features.canny_edges`); those farther than
+        ``config.edge_band_px`` from the foreground are left out.
     """
     mask = (np.asarray(fg) > config.fg_threshold)
     if mask.any():
         fg_dist = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, 3)
     else:
         fg_dist = np.full(mask.shape, config.truncate_px, np.float32)
-    edge_dist = np.asarray(edge_dist, np.float32)
+    edges = np.asarray(edges, bool)
     if config.edge_band_px > 0 and mask.any():
         b = 2 * config.edge_band_px + 1
-        near = cv2.dilate(mask.astype(np.uint8),
-                          cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (b, b))) > 0
-        edges = (edge_dist < 0.5) & near
-        edge_dist = (cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
-                     if edges.any() else np.full(mask.shape, config.truncate_px, np.float32))
+        edges = edges & (cv2.dilate(mask.astype(np.uint8),
+                                    cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (b, b))) > 0)
+    edge_dist = (cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
+                 if edges.any() else np.full(mask.shape, config.truncate_px, np.float32))
     ys, xs = np.nonzero(mask)
     k = min(config.coverage_points, len(xs))
     pick = rng.choice(len(xs), size=k, replace=False) if k else np.zeros(0, int)
@@ -267,13 +267,12 @@ class PointDistances:
 
 def point_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
                     config: ChamferConfig, lookup=_lookup,
-                    points: np.ndarray | None = None) -> PointDistances:
+                    points: np.ndarray | None = None, dtype=np.float64) -> PointDistances:
     """Every sample point's truncated distance for poses Y (N, 47); ``lookup`` reads
-    the distance maps (nearest pixel, or :func:`_bilinear` for smooth residuals; the
-    nearest-pixel likelihood measures the distances to the parts in float32; ``points``:
-    Y's forward-kinematics points, if at hand)."""
+    the distance maps (nearest pixel, or :func:`_bilinear` for smooth residuals);
+    ``points``: Y's forward-kinematics points, if at hand; ``dtype``: of the
+    point-to-part distances (see :func:`part_distances`)."""
     ends, radii, depth = projected_parts(np.atleast_2d(Y), camera, points)
-    dtype = np.float32 if lookup is _lookup else np.float64
     return part_distances(ends, radii, feats, config, lookup, depth=depth, dtype=dtype)
 
 
@@ -429,20 +428,24 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
 
 # ------------------------------------------------------------------ likelihood
 def chamfer_costs(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
-                  config: ChamferConfig = ChamferConfig()) -> dict[str, np.ndarray]:
+                  config: ChamferConfig = ChamferConfig(),
+                  points: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """The three truncated Chamfer terms (px) of poses Y against one frame: the mean
     distance of the interior points to the foreground, of the foreground samples to
-    the body, and of the visible outline points to image edges.
+    the body, and of the visible outline points to image edges (nearest-pixel reads,
+    the point-to-part distances in float32).
 
     Parameters
     ----------
     Y : ndarray of shape (N, 47)
+    points : ndarray of shape (N, 16, 3), optional
+        Y's forward-kinematics points, if at hand.
 
     Returns
     -------
     dict with ``silhouette``, ``coverage``, ``edge``, each of shape (N,)
     """
-    d = point_distances(Y, camera, feats, config)
+    d = point_distances(Y, camera, feats, config, points=points, dtype=np.float32)
     N = len(d.bad)
     costs = {"silhouette": d.silhouette.mean(axis=1),
              "coverage": d.coverage.mean(axis=1) if d.coverage.shape[1] else np.zeros(N),
@@ -451,21 +454,27 @@ def chamfer_costs(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
     return {k: np.where(d.bad, config.truncate_px, v) for k, v in costs.items()}
 
 
+def weighted_cost(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
+                  config: ChamferConfig = ChamferConfig(),
+                  points: np.ndarray | None = None) -> np.ndarray:
+    """w_s D_sil + w_c D_cov + w_e D_edge (px), shape (N,), of poses Y (N, 47)."""
+    c = chamfer_costs(Y, camera, feats, config, points)
+    return (config.silhouette_weight * c["silhouette"] + config.coverage_weight *
+            c["coverage"] + config.edge_weight * c["edge"])
+
+
 def mean_distance(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
                   config: ChamferConfig = ChamferConfig()) -> np.ndarray:
     """How far, on average, poses Y (N, 47) are from explaining the frame, in pixels:
     the Chamfer terms' weighted mean (w_s D_sil + w_c D_cov + w_e D_edge) / (w_s + w_c
     + w_e), shape (N,). Well-tracked frames of a rendered walk: 0.3-0.4 px; a track
     that lost the person (a camouflaged body, a passer-by): 5 px and more."""
-    c = chamfer_costs(Y, camera, feats, config)
-    w = (config.silhouette_weight, config.coverage_weight, config.edge_weight)
-    return (w[0] * c["silhouette"] + w[1] * c["coverage"] + w[2] * c["edge"]) / sum(w)
+    return weighted_cost(Y, camera, feats, config) / (
+        config.silhouette_weight + config.coverage_weight + config.edge_weight)
 
 
 def log_likelihood(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
-                   config: ChamferConfig = ChamferConfig()) -> np.ndarray:
+                   config: ChamferConfig = ChamferConfig(),
+                   points: np.ndarray | None = None) -> np.ndarray:
     """log phi(I | Y) = -(w_s D_sil + w_c D_cov + w_e D_edge) / sigma, shape (N,)."""
-    c = chamfer_costs(Y, camera, feats, config)
-    cost = (config.silhouette_weight * c["silhouette"] + config.coverage_weight *
-            c["coverage"] + config.edge_weight * c["edge"])
-    return -cost / config.sigma_px
+    return -weighted_cost(Y, camera, feats, config, points) / config.sigma_px

@@ -4,7 +4,7 @@
   a slightly wrong background, global illumination changes and cast shadows;
 - :func:`estimate_background`: the empty scene from the video itself (temporal median)
   when no ``background.png`` is given;
-- :func:`edge_distance`: the distance to the nearest Canny edge (Chamfer term of §6);
+- :func:`canny_edges`: the frame's edges (for the Chamfer term of §6);
 - :class:`Features`: everything the likelihoods of :mod:`stages.proposals` read.
 
 Images are BGR uint8, as OpenCV reads them. Pure numpy/OpenCV, no file I/O.
@@ -132,9 +132,9 @@ def foreground_probability(frame: np.ndarray, background: np.ndarray,
 
 
 # ------------------------------------------------------------------ edges
-def edge_distance(frame: np.ndarray, low: float | None = None,
-                  high: float | None = None) -> np.ndarray:
-    """Distance (px) of every pixel to the nearest Canny edge of the frame.
+def canny_edges(frame: np.ndarray, low: float | None = None,
+                high: float | None = None) -> np.ndarray:
+    """The Canny edges of the frame, bool (H, W).
 
     Thresholds default to 0.66 and 1.33 times the median grey level's gradient
     scale (the usual automatic Canny rule), so contrast changes do not matter.
@@ -145,7 +145,7 @@ def edge_distance(frame: np.ndarray, low: float | None = None,
 
     Returns
     -------
-    ndarray of shape (H, W), float32
+    ndarray of shape (H, W), bool
     """
     grey = frame if frame.ndim == 2 else cv2.cvtColor(frame, cv2.COLOR_BGR2GRAY)
     grey = cv2.GaussianBlur(grey, (0, 0), 1.0)
@@ -155,10 +155,7 @@ def edge_distance(frame: np.ndarray, low: float | None = None,
         m = float(np.median(np.hypot(gx, gy)[np.hypot(gx, gy) > 0])) if np.any(gx) or \
             np.any(gy) else 50.0
         low, high = max(10.0, 2.0 * m), max(20.0, 4.0 * m)
-    edges = cv2.Canny(grey, low, high)
-    if not edges.any():
-        return np.full(grey.shape, float(np.hypot(*grey.shape)), np.float32)
-    return cv2.distanceTransform(255 - edges, cv2.DIST_L2, 3).astype(np.float32)
+    return cv2.Canny(grey, low, high) > 0
 
 
 # ------------------------------------------------------------------ bundle
@@ -177,8 +174,8 @@ class Features:
         Its integral image (cv2.integral), for box sums.
     frame : ndarray of shape (H, W, 3), uint8 or None
         The BGR frame.
-    edge_dist : ndarray of shape (H, W), float32
-        Distance to the nearest Canny edge (px); computed on first use.
+    edges : ndarray of shape (H, W), bool
+        The frame's Canny edges; computed on first use.
     lab : ndarray of shape (H, W, 3), float32
         The frame in CIE Lab (L 0..100, a and b about -128..127); computed on first use.
     """
@@ -189,10 +186,10 @@ class Features:
     frame: np.ndarray | None = field(default=None, repr=False)
 
     @cached_property
-    def edge_dist(self) -> np.ndarray:
+    def edges(self) -> np.ndarray:
         if self.frame is None:
-            return np.zeros_like(self.fg)
-        return edge_distance(self.frame)
+            return np.zeros(self.fg.shape, bool)
+        return canny_edges(self.frame)
 
     @cached_property
     def lab(self) -> np.ndarray:

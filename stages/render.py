@@ -100,10 +100,12 @@ class RenderConfig:
     def __post_init__(self):
         for name in ("shirt", "trousers", "skin"):
             object.__setattr__(self, name, _rgb(getattr(self, name), f"--{name}"))
-        for name in ("noise_sigma", "blur_sigma"):
+        for name, lo, hi in (("noise_sigma", 0, 50), ("blur_sigma", 0, 50),
+                             ("girth", 0.5, 2.0), ("shadow", 0.0, 1.0)):
             v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0 <= v <= 50):
-                raise ConfigError(f"--{name.replace('_', '-')}: must be in [0, 50], got {v!r}")
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                raise ConfigError(f"--{name.replace('_', '-')}: must be in [{lo:g}, {hi:g}], "
+                                  f"got {v!r}")
         if not (isinstance(self.jpeg_quality, (int, np.integer)) and
                 1 <= self.jpeg_quality <= 100):
             raise ConfigError(f"--jpeg-quality: must be an integer 1..100, got "
@@ -112,10 +114,6 @@ class RenderConfig:
             raise ConfigError(f"--seed: must be a non-negative integer, got {self.seed!r}")
         if self.body not in BODIES:
             raise ConfigError(f"--body: must be one of {', '.join(BODIES)}, got {self.body!r}")
-        for name, lo, hi in (("girth", 0.5, 2.0), ("shadow", 0.0, 1.0)):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                raise ConfigError(f"--{name}: must be in [{lo:g}, {hi:g}], got {v!r}")
 
     def to_dict(self) -> dict:
         return {f.name: (list(v) if isinstance(v := getattr(self, f.name), tuple) else v)

@@ -31,8 +31,8 @@ from scipy.ndimage import gaussian_filter1d
 
 from . import nbp
 from .body import quaternion as quat
-from .body.skeleton import (GAMMA, JOINTS, MARKER_INDEX, MIRROR_JOINTS, Y_DIM,
-                            forward_kinematics, lowest_ankle, theta_slice)
+from .body.skeleton import (GAMMA, MARKER_INDEX, THETA, Y_DIM, forward_kinematics,
+                            lowest_ankle, mirrored_joints)
 
 N_QUATS = (Y_DIM - 3) // 4          # Gamma and the 10 joints
 
@@ -207,9 +207,11 @@ def stance_residuals(Y: np.ndarray, stance: Stance, points: np.ndarray | None = 
     return np.concatenate(r, axis=1) if r else np.zeros((len(Y), 0))
 
 
-def stance_log_prior(Y: np.ndarray, stance: Stance) -> np.ndarray:
-    """log p(stance | Y) = -||r||^2 / 2 (up to a constant), shape (N,)."""
-    r = stance_residuals(Y, stance)
+def stance_log_prior(Y: np.ndarray, stance: Stance, points: np.ndarray | None = None
+                     ) -> np.ndarray:
+    """log p(stance | Y) = -||r||^2 / 2 (up to a constant), shape (N,); ``points`` as
+    for :func:`stance_residuals`."""
+    r = stance_residuals(Y, stance, points)
     return -0.5 * np.sum(r * r, axis=1)
 
 
@@ -370,9 +372,7 @@ def depth_mirror(Y: np.ndarray, camera_centre: np.ndarray) -> np.ndarray:
     M_n = np.eye(3) - 2 * n[:, :, None] * n[:, None, :]
     out = Y.copy()
     out[:, GAMMA] = quat.from_matrix(M_n @ quat.to_matrix(Y[:, GAMMA]) @ np.diag([1, 1, -1.0]))
-    flip = np.array([1.0, -1.0, -1.0, 1.0])
-    for j, m in zip(JOINTS, MIRROR_JOINTS):
-        out[:, theta_slice(m)] = Y[:, theta_slice(j)] * flip
+    out[:, THETA] = mirrored_joints(Y)
     return out
 
 

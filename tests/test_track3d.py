@@ -1,6 +1,5 @@
 """3D tracking: forward-backward NBP against the Kalman smoother, the Chamfer likelihood
 on a rendered frame, the temporal model."""
-import cv2
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -113,7 +112,7 @@ def rendered():
     r = render.SequenceRenderer(Y, cam, clip.fps)
     frame = r.render(10).image
     feats = compute_features(frame, r.background())
-    cf = chamfer.chamfer_features(feats.fg, feats.edge_dist, chamfer.ChamferConfig(),
+    cf = chamfer.chamfer_features(feats.fg, feats.edges, chamfer.ChamferConfig(),
                                   np.random.default_rng(0))
     return Y[10], cam, cf
 
@@ -454,7 +453,7 @@ def test_chamfer_maps_are_read_at_the_cameras_pixel_centres():
                                                  -1.0), [0.5, 0.75])
     fg = np.zeros((20, 30))
     fg[7, 12] = 1.0
-    cf = chamfer.chamfer_features(fg, np.zeros((20, 30)), chamfer.ChamferConfig(),
+    cf = chamfer.chamfer_features(fg, np.zeros((20, 30), bool), chamfer.ChamferConfig(),
                                   np.random.default_rng(0))
     np.testing.assert_array_equal(cf.fg_points, [[12.0, 7.0]])
     assert cf.fg_dist[7, 12] == 0 and abs(cf.fg_dist[7, 14] - 2) < 0.1
@@ -468,11 +467,10 @@ def test_edges_away_from_the_foreground_are_left_out():
     edges = np.zeros((60, 80), bool)
     edges[10:50, 19] = edges[10:50, 30] = True      # the blob's sides
     edges[5:55, 60] = True                          # the scene's
-    edge_dist = cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
     rng = np.random.default_rng(0)
-    banded = chamfer.chamfer_features(fg, edge_dist, chamfer.ChamferConfig(edge_band_px=3),
+    banded = chamfer.chamfer_features(fg, edges, chamfer.ChamferConfig(edge_band_px=3),
                                       rng).edge_dist
-    plain = chamfer.chamfer_features(fg, edge_dist, chamfer.ChamferConfig(edge_band_px=0),
+    plain = chamfer.chamfer_features(fg, edges, chamfer.ChamferConfig(edge_band_px=0),
                                      rng).edge_dist
     assert plain[30, 60] == 0 and banded[30, 60] > 25
     assert banded[30, 19] == banded[30, 30] == 0

@@ -212,6 +212,10 @@ def lowest_ankle(points: np.ndarray) -> np.ndarray:
     return points[..., ankles, 1].min(axis=-1)
 
 
+#: M = diag(1, 1, -1) on a w-first quaternion: M R M is (w, -x, -y, z).
+_REFLECT_Z = np.array([1.0, -1.0, -1.0, 1.0])
+
+
 def mirror_pose(Y: np.ndarray) -> np.ndarray:
     """Left-right mirror image of poses Y across the world plane z = 0.
 
@@ -227,11 +231,20 @@ def mirror_pose(Y: np.ndarray) -> np.ndarray:
     Y = np.asarray(Y, dtype=float)
     out = Y.copy()
     out[..., 2] = -Y[..., 2]
-    flip = np.array([1.0, -1.0, -1.0, 1.0])
-    out[..., GAMMA] = Y[..., GAMMA] * flip
-    for j, m in zip(JOINTS, MIRROR_JOINTS):
-        out[..., theta_slice(m)] = Y[..., theta_slice(j)] * flip
+    out[..., GAMMA] = Y[..., GAMMA] * _REFLECT_Z
+    out[..., THETA] = mirrored_joints(Y)
     return out
+
+
+def mirrored_joints(Y: np.ndarray) -> np.ndarray:
+    """The joint quaternions (..., 40) of the left-right mirror image of poses Y
+    (..., 47): each joint takes its mirror joint's rotation reflected, M theta M with
+    M = diag(1, 1, -1) (see :func:`mirror_pose`)."""
+    Y = np.asarray(Y, dtype=float)
+    out = np.empty_like(Y)
+    for j, m in zip(JOINTS, MIRROR_JOINTS):
+        out[..., theta_slice(m)] = Y[..., theta_slice(j)] * _REFLECT_Z
+    return out[..., THETA]
 
 
 #: Marker order under a left-right mirror.
