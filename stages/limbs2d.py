@@ -15,7 +15,7 @@ All are learned from the train clips seen through many virtual cameras.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.special import logsumexp
@@ -116,11 +116,17 @@ class LimbModel:
     depth_rank: np.ndarray
     can_occlude: np.ndarray
     view_prior: np.ndarray
+    _conditionals: dict = field(default_factory=dict, init=False, repr=False,
+                                compare=False)
 
     def conditional(self, view: int, frm: int, to: int) -> "LimbConditional":
-        e = DIRECTED_EDGES.index((frm, to))
-        return LimbConditional(self.weights[view, e], self.means[view, e],
-                               self.covariances[view, e])
+        """psi^K(X_to | X_from, V = view), made once (its Cholesky factors) and kept."""
+        key = (view, frm, to)
+        if key not in self._conditionals:
+            e = DIRECTED_EDGES.index((frm, to))
+            self._conditionals[key] = LimbConditional(
+                self.weights[view, e], self.means[view, e], self.covariances[view, e])
+        return self._conditionals[key]
 
     def occluders(self, view: int, part: int) -> list[int]:
         """Parts that can occlude ``part`` in ``view`` (they lie in front of it)."""

@@ -17,7 +17,9 @@ Each solved view and its mirror interpretation are then polished and rescored wi
 the whole-body silhouette likelihood of :mod:`stages.union2d` (every pixel counted
 once, however many parts cover it): the per-part likelihoods let two parts claim the
 same limb, and the configurations PAMPAS returns are not the best ones under its own
-model. The view sequence is chosen by Viterbi over these scores (:func:`choose_views`).
+model. The polish first moves whole limbs among the same candidates to silhouette no
+part explains yet (:func:`stages.union2d.union_block_map`), then climbs locally; the
+mirror interpretation is the polished configuration with left and right exchanged. The view sequence is chosen by Viterbi over these scores (:func:`choose_views`).
 """
 from __future__ import annotations
 
@@ -52,6 +54,9 @@ class Nbp2dConfig:
     union_weight: float = 2.0      # > 0: candidates scored by union2d's whole-body
                                    # silhouette likelihood (this weight) + conditionals
     refine_sweeps: int = 12        # and first climbed by union2d.refine_configuration
+    union_block_sweeps: int = 3    # > 0: before that, at most this many sweeps of block
+                                   # ascent of that score over the candidates, from the
+                                   # joint MAP (union2d.union_block_map)
     joint_map: bool = True         # candidates: the joint MAP over belief particles and
                                    # proposals (else each belief's best particle)
     joint_samples: int = 9         # whole 2D poses drawn per candidate from that tree
@@ -277,22 +282,33 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
     # every solved view and its mirror interpretation: the same part candidates with
     # left and right exchanged, seen from the mirrored view (limbs2d.mirror_view;
     # silhouettes alone hardly tell them apart, the video's continuity will choose, see
-    # choose_views); each one's configuration is the joint MAP over its candidates
+    # choose_views); each one's configuration is the joint MAP over its candidates,
+    # or with the block ascent (union_block_sweeps) the view's polished MAP and its mirror
     cands = []
     mirror = list(PART_MIRROR)
+    block = config.joint_map and config.union_weight > 0 and config.union_block_sweeps > 0
     for v, (res, X, score) in full.items():
         st, w = top(res)
         vm = mirror_view(v)
         J = Jm = np.zeros((0, N_PARTS, 5))
         if config.joint_map or S > 0:
             cand, log_phi = _map_candidates(res, scored, features, model, colour_model, ep)
-            cand_m, log_phi_m = [cand[p] for p in mirror], [log_phi[p] for p in mirror]
             pw = kinematic_pairwise(model, v, cand)
-            pw_m = kinematic_pairwise(model, vm, cand_m)
             if S > 0:
                 J = joint_samples(model, v, cand, log_phi, S, rng, pw)
-                Jm = joint_samples(model, vm, cand_m, log_phi_m, S, rng, pw_m)
-        if config.joint_map:
+            if not block:        # the mirror's own candidates, under its view's conditionals
+                cand_m, log_phi_m = [cand[p] for p in mirror], [log_phi[p] for p in mirror]
+                pw_m = kinematic_pairwise(model, vm, cand_m)
+                if S > 0:
+                    Jm = joint_samples(model, vm, cand_m, log_phi_m, S, rng, pw_m)
+        if block:
+            # limbs moved to unexplained silhouette; the mirror is then X's own (an
+            # ascent of its own may relabel single limbs, which the video cannot undo)
+            X0 = joint_map(model, v, cand, log_phi, pw)[0]
+            X = union2d.union_block_map(model, v, cand, pw, X0, features,
+                                        config.union_weight, config.union_block_sweeps)[0]
+            Xm, Jm = X[mirror], J[:, mirror]
+        elif config.joint_map:
             X = joint_map(model, v, cand, log_phi, pw)[0]
             Xm = joint_map(model, vm, cand_m, log_phi_m, pw_m)[0]
             if config.union_weight <= 0:

@@ -77,11 +77,12 @@ def configuration_score(model: LimbModel, view: int, X: np.ndarray, features: Fe
 
 
 def _inside_values(features: Features, C: np.ndarray, part: int,
-                   spacing_px: float = DENSE_PX) -> tuple:
+                   spacing_px: float = DENSE_PX, size_on: np.ndarray | None = None) -> tuple:
     """A regular grid of points over the trapezoids of part states C (m, 5), about
-    ``spacing_px`` apart (the same grid for every state, sized on the first): their
-    positions (m, Q, 2), their l (m, Q), and the area each point stands for (m,)."""
-    c0 = C[0]
+    ``spacing_px`` apart (the same grid for every state, sized on ``size_on`` (5,), by
+    default the first state): their positions (m, Q, 2), their l (m, Q), and the area
+    each point stands for (m,)."""
+    c0 = C[0] if size_on is None else size_on
     length = c0[3] * c0[4] * PART_LENGTHS[part]
     n_a = max(2, int(np.ceil(length / spacing_px)))
     n_c = max(2, int(np.ceil(2 * c0[3] * PART_RADII[part].max() / spacing_px)))
@@ -115,11 +116,12 @@ def _covered(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
 
 
 def _new_coverage(features: Features, C: np.ndarray, part: int, others: np.ndarray,
-                  other_parts: list) -> np.ndarray:
+                  other_parts: list, size_on: np.ndarray | None = None) -> np.ndarray:
     """sum of l over the pixels of part ``part`` at states C (m, 5) that no other part
     (states ``others`` (k, 5)) covers, / KAPPA: the change of the union likelihood
-    when the part is placed at C, by a grid of points over it. Shape (m,)."""
-    pts, l, area = _inside_values(features, C, part)
+    when the part is placed at C, by a grid of points over it (sized on ``size_on``,
+    as :func:`_inside_values`). Shape (m,)."""
+    pts, l, area = _inside_values(features, C, part, size_on=size_on)
     mask = _paint(np.zeros(features.shape, np.uint8), others, other_parts)
     return area * np.sum(l * ~_covered(mask, pts), axis=1) / KAPPA
 
@@ -143,6 +145,97 @@ def _union_points(features: Features, X: np.ndarray) -> tuple:
 def _lookup(features: Features, pts: np.ndarray) -> np.ndarray:
     """Bilinear l at points (n, Q, 2) -> (n, Q); off the image: background's bound."""
     return bilinear(features.log_ratio, pts, LOG_RATIO_MIN).astype(np.float64)
+
+
+#: The blocks of :func:`union_block_map`: each limb (upper part, then lower), the head,
+#: the torso.
+UNION_BLOCKS = ((2, 3), (4, 5), (6, 7), (8, 9), (1,), (0,))
+
+
+def union_block_map(model: LimbModel, view: int, candidates: list, pairwise: dict,
+                    X0: np.ndarray, features: Features, weight: float,
+                    sweeps: int = 3) -> tuple[np.ndarray, float]:
+    """A better configuration over discrete part candidates under the union score J,
+    by block coordinate ascent.
+
+    J is not a sum over the tree's edges (a pixel counts once, whichever parts cover
+    it), but with all parts outside a block B held fixed it is, over B's parts, up to
+    their overlap with each other: for a limb B = (upper i, lower j) attached to the
+    torso t,
+
+        J(c_i, c_j) = w cov(c_i | X_-B) + w cov(c_j | X_-B)
+                      + log psi^K(c_i | X_t) + log psi^K(c_j | c_i) + const,
+
+    with cov(c | X_-B) the silhouette log ratio that candidate c newly covers
+    (:func:`_new_coverage`), maximised exactly over all candidate pairs. Unlike the
+    joint MAP under the per-part likelihoods (two parts may claim one limb there), a
+    limb's pixels already covered by another part gain nothing, and free silhouette
+    pulls a whole limb onto it. Blocks are visited in turn (UNION_BLOCKS) until none
+    moves or ``sweeps`` sweeps are done.
+
+    Parameters
+    ----------
+    candidates : 10 arrays, part i's of shape (n_i, 5)
+    pairwise : {(i, j): ndarray (n_i, n_j)} log psi^K between the candidates of the
+        kinematic edges (:func:`stages.nbp2d.kinematic_pairwise`)
+    X0 : ndarray of shape (10, 5), the starting configuration
+
+    Returns
+    -------
+    X : ndarray (10, 5);  score : float (:func:`configuration_score` of X)
+    """
+    X = np.array(X0, float)
+    longest = [C[np.argmax(C[:, 3] * C[:, 4])] for C in candidates]   # grid sized on it
+    for _ in range(sweeps):
+        moved = False
+        for block in UNION_BLOCKS:
+            states, gain = _best_block(model, view, candidates, pairwise, X, block,
+                                       features, weight, longest)
+            if gain > 1e-6:
+                X[list(block)] = states
+                moved = True
+        if not moved:
+            break
+    return X, configuration_score(model, view, X, features, weight)
+
+
+def _best_block(model: LimbModel, view: int, candidates: list, pairwise: dict,
+                X: np.ndarray, block: tuple, features: Features, weight: float,
+                longest: list) -> tuple[np.ndarray, float]:
+    """The states (len(block), 5) of a block's parts (a chain, parent first) that
+    maximise J with every other part of X (10, 5) held fixed (see
+    :func:`union_block_map`), and how much higher their J is than the block's current
+    states'."""
+    others = [q for q in range(N_PARTS) if q not in block]
+
+    def unary(p: int, C: np.ndarray) -> np.ndarray:
+        """w cov(C | X_-B) + the conditionals of p's edges to parts outside the block."""
+        u = weight * _new_coverage(features, C, p, X[others], others, longest[p])
+        for a, b in KINEMATIC_EDGES:
+            if b == p and a in others:
+                u = u + model.conditional(view, a, b).log_density(X[a:a + 1], C)[0]
+            elif a == p and b in others:
+                u = u + model.conditional(view, a, b).log_density(C, X[b:b + 1])[:, 0]
+        return u
+
+    current = sum(float(unary(p, X[p:p + 1])[0]) for p in block) + sum(
+        float(model.conditional(view, a, b).log_density(X[a:a + 1], X[b:b + 1])[0, 0])
+        for a, b in zip(block[:-1], block[1:]))
+    total, back = None, []            # (n_p,) best J of the chain so far per candidate
+    for k, p in enumerate(block):
+        u = unary(p, candidates[p])
+        if k == 0:
+            total = u
+            continue
+        cand = total[:, None] + pairwise[(block[k - 1], p)] + u[None]   # (n_prev, n_p)
+        back.append(np.argmax(cand, axis=0))
+        total = cand[back[-1], np.arange(cand.shape[1])]
+    idx = [int(np.argmax(total))]
+    for bk in reversed(back):
+        idx.append(int(bk[idx[-1]]))
+    idx = idx[::-1]
+    best = np.stack([candidates[p][i] for p, i in zip(block, idx)])
+    return best, float(total[idx[-1]]) - current
 
 
 def refine_configuration(model: LimbModel, view: int, X0: np.ndarray, features: Features,

@@ -88,3 +88,62 @@ def test_local_search_raises_the_score_and_finds_the_leg(scene):
                                    markers2d_from_states(X)[leg], axis=-1).mean()
     assert err(start) > 8
     assert err(Xr) < 0.4 * err(start), (err(start), err(Xr))
+
+
+def _candidates(X: np.ndarray, rng: np.random.Generator, n: int = 6) -> list:
+    """Per part: its true state and n - 1 decoys (jittered copies of other parts'
+    states, as proposals of one part often lie on another limb)."""
+    out = []
+    for p in range(10):
+        others = X[rng.choice([q for q in range(10) if q != p], n - 1)].copy()
+        others[:, :2] += rng.normal(0, 2.0, (n - 1, 2))
+        others[:, 3] = X[p, 3]
+        out.append(np.vstack([X[p], others]))
+    return out
+
+
+def test_best_block_is_the_brute_force_optimum_of_the_block_objective(scene):
+    model, X, view = scene
+    rng = np.random.default_rng(1)
+    feats = features_from_fg(silhouette(X))
+    cands = _candidates(X, rng)
+    pw = {(a, b): model.conditional(view, a, b).log_density(cands[a], cands[b])
+          for a, b in limbs2d.KINEMATIC_EDGES}
+    start = np.stack([c[1] for c in cands])           # every part on a decoy
+    longest = [C[np.argmax(C[:, 3] * C[:, 4])] for C in cands]
+    block = (6, 7)
+    others = [q for q in range(10) if q not in block]
+    cond = lambda a, b, xa, xb: float(model.conditional(view, a, b).log_density(
+        xa[None], xb[None])[0, 0])
+    cov = lambda p, c: float(2.0 * union2d._new_coverage(
+        feats, c[None], p, start[others], others, longest[p])[0])
+    best, value = None, -np.inf                       # enumerate all pairs
+    for ci in cands[6]:
+        for cj in cands[7]:
+            v = cov(6, ci) + cov(7, cj) + cond(0, 6, start[0], ci) + cond(6, 7, ci, cj)
+            if v > value:
+                best, value = np.stack([ci, cj]), v
+    current = (cov(6, start[6]) + cov(7, start[7]) + cond(0, 6, start[0], start[6])
+               + cond(6, 7, start[6], start[7]))
+    got, gain = union2d._best_block(model, view, cands, pw, start, block, feats, 2.0,
+                                    longest)
+    np.testing.assert_allclose(got, best)
+    assert gain == pytest.approx(value - current, abs=1e-6)
+
+
+def test_block_ascent_moves_a_stacked_limb_onto_the_free_silhouette(scene):
+    model, X, view = scene
+    rng = np.random.default_rng(2)
+    feats = features_from_fg(silhouette(X))
+    cands = _candidates(X, rng)
+    start = X.copy()
+    start[[8, 9]] = X[[6, 7]]                         # both legs on the left leg
+    for p in (8, 9):                                  # (a candidate of the right leg)
+        cands[p][1] = X[p - 2]
+    pw = {(a, b): model.conditional(view, a, b).log_density(cands[a], cands[b])
+          for a, b in limbs2d.KINEMATIC_EDGES}
+    s0 = union2d.configuration_score(model, view, start, feats, 2.0)
+    got, s = union2d.union_block_map(model, view, cands, pw, start, feats, 2.0)
+    assert s > s0 + 5
+    assert s == pytest.approx(union2d.configuration_score(model, view, got, feats, 2.0))
+    np.testing.assert_allclose(got[[8, 9]], X[[8, 9]])
