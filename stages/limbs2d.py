@@ -16,6 +16,7 @@ All are learned from the train clips seen through many virtual cameras.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import ClassVar
 
 import numpy as np
 from scipy.special import logsumexp
@@ -140,35 +141,51 @@ class LimbConditional:
     weights: np.ndarray
     means: np.ndarray
     covariances: np.ndarray
+    BLOCK: ClassVar[int] = 2048    # pairs per block of log_density (kept in the cache)
 
     def __post_init__(self):
         self._chol = np.linalg.cholesky(self.covariances)
-        self._prec_chol = np.linalg.inv(self._chol)                   # (C, 5, 5)
-        self._prec_chol_t = np.swapaxes(self._prec_chol, 1, 2).astype(np.float32)
+        P = np.swapaxes(np.linalg.inv(self._chol), 1, 2)        # (C, 5, 5): z_c = d P_c
+        C = len(self.weights)
+        # every component's z_c = (r - mu_c) P_c from one product r P: column c*5 + k
+        self._proj = np.ascontiguousarray(
+            P.transpose(1, 0, 2).reshape(REL_DIM, C * REL_DIM), np.float32)
+        self._offset = np.einsum("cj,cjk->ck", self.means, P).reshape(
+            C * REL_DIM, 1).astype(np.float32)                     # mu_c P_c
+        # wrapping the angle difference by -2 pi k moves z_c by -2 pi k P_c[2]
+        self._wrap_step = (2 * np.pi * P[:, 2, :, None]).astype(np.float32)   # (C, 5, 1)
+        self._mean_angle = self.means[:, 2:3].astype(np.float32)              # (C, 1)
         self._log_norm = (np.log(np.maximum(self.weights, 1e-300))
                           - np.sum(np.log(np.diagonal(self._chol, axis1=1, axis2=2)), 1)
                           - 0.5 * REL_DIM * np.log(2 * np.pi))
+        self._log_norm32 = self._log_norm.astype(np.float32)
 
     def log_density(self, x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
         """log psi(x_to[m] | x_from[n]), shape (n, m).
 
-        One (n m, 5) x (5, 5) product per mixture component: z = L_c^-1 (r - mu_c),
-        log N = log w_c - log|L_c| - 5/2 log 2 pi - |z|^2 / 2, then log-sum-exp over c.
-        In float32, the components along the first axis (contiguous rows).
+        All mixture components in one (n m, 5) x (5, C 5) product: z_c = L_c^-1 (r -
+        mu_c), the angle difference wrapped to [-pi, pi) per component,
+        log N = log w_c - log|L_c| - 5/2 log 2 pi - |z_c|^2 / 2, then log-sum-exp over
+        c. In float32, in blocks of pairs that stay in the cache.
         """
-        r = relative_state(x_from[:, None], x_to[None]).astype(np.float32)   # (n, m, 5)
+        r = relative_state(x_from[:, None], x_to[None]).astype(np.float32)    # (n, m, 5)
         n, m = r.shape[:2]
         r = r.reshape(n * m, REL_DIM)
-        means = self.means.astype(np.float32)
-        q = np.empty((len(self.weights), n * m), np.float32)
-        for c in range(len(self.weights)):
-            d = r - means[c]
-            d[:, 2] = wrap_angle(d[:, 2])
-            z = d @ self._prec_chol_t[c]
-            q[c] = np.float32(self._log_norm[c]) - 0.5 * np.einsum("ij,ij->i", z, z)
-        top = q.max(axis=0)
-        lp = top + np.log(np.exp(q - top).sum(axis=0))
+        lp = np.empty(n * m, np.float32)
+        for s in range(0, n * m, self.BLOCK):
+            lp[s:s + self.BLOCK] = self._log_mixture(r[s:s + self.BLOCK])
         return lp.reshape(n, m).astype(np.float64) + log_jacobian(x_from[:, None], x_to[None])
+
+    def _log_mixture(self, r: np.ndarray) -> np.ndarray:
+        """log sum_c w_c N(r; mu_c, Sigma_c) at relative states r (N, 5), float32 (N,)."""
+        C = len(self.weights)
+        z = np.ascontiguousarray((r @ self._proj).T)           # (C 5, N): components first
+        z = (z - self._offset).reshape(C, REL_DIM, len(r))
+        k = np.floor((r[:, 2] - self._mean_angle + np.float32(np.pi)) / np.float32(2 * np.pi))
+        z -= k[:, None, :] * self._wrap_step                   # wrap(phi - mu_c) per c
+        q = self._log_norm32[:, None] - np.float32(0.5) * np.einsum("ckn,ckn->cn", z, z)
+        top = q.max(axis=0)
+        return top + np.log(np.exp(q - top).sum(axis=0))
 
     def sample(self, x_from: np.ndarray, rng: np.random.Generator) -> np.ndarray:
         k = rng.choice(len(self.weights), size=len(x_from), p=self.weights / self.weights.sum())

@@ -91,3 +91,31 @@ def test_mirror_view_is_the_view_of_the_body_mirrored_in_depth(walk):
     np.testing.assert_array_equal(limbs2d.view_indices(mirror_pose(Y), cams),
                                   limbs2d.mirror_view(v))
     assert [limbs2d.mirror_view(k) for k in range(8)] == [4, 3, 2, 1, 0, 7, 6, 5]
+
+
+def test_conditional_wraps_the_angle_difference_per_component():
+    """Components with mean angles near +pi and -pi: each one's angle difference is
+    wrapped on its own (against a naive float64 loop with scipy's normal)."""
+    from scipy.stats import multivariate_normal
+    rng = np.random.default_rng(3)
+    means = np.array([[0.1, 1.0, 3.0, 0.0, 0.8], [0.0, 0.9, -3.05, 0.1, 0.7],
+                      [0.2, 1.1, 0.0, -0.1, 0.9]])
+    A = rng.normal(size=(3, 5, 5)) * 0.1
+    covs = A @ np.swapaxes(A, 1, 2) + np.eye(5) * 0.01
+    w = np.array([0.5, 0.3, 0.2])
+    c = limbs2d.LimbConditional(w, means, covs)
+    xa = np.array([[300.0, 200.0, 0.4, 100.0, 0.9], [310.0, 190.0, -2.9, 110.0, 1.0]])
+    xb = np.column_stack([rng.uniform(250, 350, 7), rng.uniform(150, 300, 7),
+                          rng.uniform(-np.pi, np.pi, 7), rng.uniform(90, 120, 7),
+                          rng.uniform(0.5, 1.1, 7)])
+    xb[:3, 2] = xa[0, 2] + np.array([3.1, -3.1, np.pi - 1e-3])   # differences near ±pi
+    want = np.zeros((2, 7))
+    for i, a in enumerate(xa):
+        r = limbs2d.relative_state(a[None], xb)
+        comp = []
+        for k in range(3):
+            d = r - means[k]
+            d[:, 2] = (d[:, 2] + np.pi) % (2 * np.pi) - np.pi
+            comp.append(np.log(w[k]) + multivariate_normal(np.zeros(5), covs[k]).logpdf(d))
+        want[i] = np.logaddexp.reduce(comp, axis=0) + limbs2d.log_jacobian(a[None], xb)
+    np.testing.assert_allclose(c.log_density(xa, xb), want, rtol=1e-4, atol=2e-3)
