@@ -28,6 +28,7 @@ from .body.skeleton import N_PARTS, PART_LENGTHS, PART_RADII
 from .body.state2d import part_corners, part_corners_of
 from .features import LOG_RATIO_MIN, Features
 from .limbs2d import KINEMATIC_EDGES, LimbModel, log_jacobian, wrap_angle
+from .nbp import tree_max_product
 from .proposals import KAPPA, bilinear, inside_trapezoids, region_areas
 
 #: Initial step sizes of the local search per state dimension (u, v px; phi rad;
@@ -221,21 +222,11 @@ def _best_block(model: LimbModel, view: int, candidates: list, pairwise: dict,
     current = sum(float(unary(p, X[p:p + 1])[0]) for p in block) + sum(
         float(model.conditional(view, a, b).log_density(X[a:a + 1], X[b:b + 1])[0, 0])
         for a, b in zip(block[:-1], block[1:]))
-    total, back = None, []            # (n_p,) best J of the chain so far per candidate
-    for k, p in enumerate(block):
-        u = unary(p, candidates[p])
-        if k == 0:
-            total = u
-            continue
-        cand = total[:, None] + pairwise[(block[k - 1], p)] + u[None]   # (n_prev, n_p)
-        back.append(np.argmax(cand, axis=0))
-        total = cand[back[-1], np.arange(cand.shape[1])]
-    idx = [int(np.argmax(total))]
-    for bk in reversed(back):
-        idx.append(int(bk[idx[-1]]))
-    idx = idx[::-1]
-    best = np.stack([candidates[p][i] for p, i in zip(block, idx)])
-    return best, float(total[idx[-1]]) - current
+    # the block is a chain (parent first): exact max-product over its candidates
+    chain = [(k - 1, k) for k in range(1, len(block))]
+    idx, best = tree_max_product(chain, [unary(p, candidates[p]) for p in block],
+                                 lambda a, b: pairwise[(block[a], block[b])])
+    return np.stack([candidates[p][i] for p, i in zip(block, idx)]), best - current
 
 
 def refine_configuration(model: LimbModel, view: int, X0: np.ndarray, features: Features,
