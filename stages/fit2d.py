@@ -149,13 +149,13 @@ def refine(Y0: np.ndarray, residuals, sigma_prior: np.ndarray | None = None,
     r = res(Y0, delta, rows)
     cost = np.sum(r * r, axis=1)
     for _ in range(n_iter):
-        # forward-difference Jacobian of all problems in one batch of N * 28 poses
         steps = np.repeat(delta[:, None], N_DOF, axis=1) + eps * np.eye(N_DOF)[None]
         if jacobian is None:
+            # forward differences of all problems in one batch of N * 28 poses
             rb = res(np.repeat(Y0, N_DOF, axis=0), steps.reshape(-1, N_DOF),
                      np.repeat(rows, N_DOF))
             J = (rb.reshape(N, N_DOF, -1) - r[:, None]) / eps        # (N, 28, R)
-        else:
+        else:       # the data residuals' given Jacobian; the prior's is diag(1 / sigma)
             Y_steps = apply_delta(np.repeat(Y0, N_DOF, axis=0), steps.reshape(-1, N_DOF))
             J_data = jacobian(apply_delta(Y0, delta), Y_steps.reshape(N, N_DOF, -1), eps,
                               rows)

@@ -186,7 +186,7 @@ def union_block_map(model: LimbModel, view: int, candidates: list, pairwise: dic
     X : ndarray (10, 5);  score : float (:func:`configuration_score` of X)
     """
     X = np.array(X0, float)
-    longest = [C[np.argmax(C[:, 3] * C[:, 4])] for C in candidates]   # grid sized on it
+    longest = grid_states(candidates)
     for _ in range(sweeps):
         moved = False
         for block in UNION_BLOCKS:
@@ -200,13 +200,20 @@ def union_block_map(model: LimbModel, view: int, candidates: list, pairwise: dic
     return X, configuration_score(model, view, X, features, weight)
 
 
+def grid_states(candidates: list) -> list:
+    """Per part, the state (5,) on which the coverage grid of all its candidates is
+    sized (:func:`_inside_values`): the longest in the image, so that no candidate's
+    grid is coarser than ``DENSE_PX``."""
+    return [C[np.argmax(C[:, 3] * C[:, 4])] for C in candidates]
+
+
 def _best_block(model: LimbModel, view: int, candidates: list, pairwise: dict,
                 X: np.ndarray, block: tuple, features: Features, weight: float,
                 longest: list) -> tuple[np.ndarray, float]:
     """The states (len(block), 5) of a block's parts (a chain, parent first) that
     maximise J with every other part of X (10, 5) held fixed (see
-    :func:`union_block_map`), and how much higher their J is than the block's current
-    states'."""
+    :func:`union_block_map`; ``longest``: the candidates' :func:`grid_states`), and how
+    much higher their J is than the block's current states'."""
     others = [q for q in range(N_PARTS) if q not in block]
 
     def unary(p: int, C: np.ndarray) -> np.ndarray:

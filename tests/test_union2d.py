@@ -11,6 +11,7 @@ from stages.body.state2d import markers2d_from_states, part_corners, states_from
 from stages.features import features_from_fg
 from stages.lift3d import ViewSampling
 from stages.mocap import clip_path, read_clip
+from stages.nbp2d import kinematic_pairwise
 from stages.proposals import KAPPA
 
 H, W = 240, 320
@@ -107,10 +108,9 @@ def test_best_block_is_the_brute_force_optimum_of_the_block_objective(scene):
     rng = np.random.default_rng(1)
     feats = features_from_fg(silhouette(X))
     cands = _candidates(X, rng)
-    pw = {(a, b): model.conditional(view, a, b).log_density(cands[a], cands[b])
-          for a, b in limbs2d.KINEMATIC_EDGES}
+    pw = kinematic_pairwise(model, view, cands)
     start = np.stack([c[1] for c in cands])           # every part on a decoy
-    longest = [C[np.argmax(C[:, 3] * C[:, 4])] for C in cands]
+    longest = union2d.grid_states(cands)
     block = (6, 7)
     others = [q for q in range(10) if q not in block]
     cond = lambda a, b, xa, xb: float(model.conditional(view, a, b).log_density(
@@ -140,8 +140,7 @@ def test_block_ascent_moves_a_stacked_limb_onto_the_free_silhouette(scene):
     start[[8, 9]] = X[[6, 7]]                         # both legs on the left leg
     for p in (8, 9):                                  # (a candidate of the right leg)
         cands[p][1] = X[p - 2]
-    pw = {(a, b): model.conditional(view, a, b).log_density(cands[a], cands[b])
-          for a, b in limbs2d.KINEMATIC_EDGES}
+    pw = kinematic_pairwise(model, view, cands)
     s0 = union2d.configuration_score(model, view, start, feats, 2.0)
     got, s = union2d.union_block_map(model, view, cands, pw, start, feats, 2.0)
     assert s > s0 + 5
