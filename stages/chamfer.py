@@ -226,20 +226,36 @@ def outline_visibility(points: np.ndarray, ends: np.ndarray, radii: np.ndarray,
     return ~np.any(inside & nearer, axis=-1)
 
 
-def _bilinear(image: np.ndarray, pts: np.ndarray, outside: float) -> np.ndarray:
-    """Bilinear values of ``image`` at points (..., 2) (pixel i centred at i), so the
-    residuals of :func:`chamfer_residuals` are smooth in the pose; ``outside`` off the
-    image."""
+def _bilinear_corners(image: np.ndarray, pts: np.ndarray):
+    """What bilinear reads of ``image`` at points (..., 2) need: which points are on the
+    image, their fractional offsets fx, fy and the four neighbouring pixel values."""
     H, W = image.shape
     x = np.nan_to_num(pts[..., 0], nan=-10.0)
     y = np.nan_to_num(pts[..., 1], nan=-10.0)
     ok = (x >= 0) & (x <= W - 1) & (y >= 0) & (y <= H - 1)
     x, y = np.clip(x, 0, W - 1.001), np.clip(y, 0, H - 1.001)
     x0, y0 = np.floor(x).astype(int), np.floor(y).astype(int)
-    fx, fy = x - x0, y - y0
-    v = (image[y0, x0] * (1 - fx) * (1 - fy) + image[y0, x0 + 1] * fx * (1 - fy)
-         + image[y0 + 1, x0] * (1 - fx) * fy + image[y0 + 1, x0 + 1] * fx * fy)
+    return (ok, x - x0, y - y0, image[y0, x0], image[y0, x0 + 1], image[y0 + 1, x0],
+            image[y0 + 1, x0 + 1])
+
+
+def _bilinear(image: np.ndarray, pts: np.ndarray, outside: float) -> np.ndarray:
+    """Bilinear values of ``image`` at points (..., 2) (pixel i centred at i), so the
+    residuals of :func:`chamfer_residuals` are smooth in the pose; ``outside`` off the
+    image."""
+    ok, fx, fy, v00, v10, v01, v11 = _bilinear_corners(image, pts)
+    v = (v00 * (1 - fx) * (1 - fy) + v10 * fx * (1 - fy)
+         + v01 * (1 - fx) * fy + v11 * fx * fy)
     return np.where(ok, v, outside)
+
+
+def _bilinear_gradient(image: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """The gradient (..., 2) of :func:`_bilinear` in (x, y) at points (..., 2); 0 off
+    the image (where it reads a constant)."""
+    ok, fx, fy, v00, v10, v01, v11 = _bilinear_corners(image, pts)
+    gx = (v10 - v00) * (1 - fy) + (v11 - v01) * fy
+    gy = (v01 - v00) * (1 - fx) + (v11 - v10) * fx
+    return np.where(ok[..., None], np.stack([gx, gy], axis=-1), 0.0)
 
 
 @dataclass
@@ -359,9 +375,85 @@ def chamfer_residuals(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
                                config)
 
 
+def _sample_point_derivatives(grad: np.ndarray, ends: np.ndarray, radii: np.ndarray,
+                              along: int, offsets: np.ndarray) -> np.ndarray:
+    """g^T dp / d theta for the sample points p of :func:`part_points` and map gradients
+    g at them, theta = (a, b, r_a, r_b) of the point's part.
+
+    With d = b - a, u = d / |d|, n = R u (R the quarter turn), r(t) = r_a + t (r_b - r_a)
+    and p = a + t d + s r(t) n:
+
+        dp/da = (1 - t) I - s r(t) dn/dd,   dp/db = t I + s r(t) dn/dd,
+        dn/dd = R (I - u u^T) / |d|,
+        dp/dr_a = s (1 - t) n,              dp/dr_b = s t n.
+
+    Parameters
+    ----------
+    grad : ndarray of shape (N, P, A, S, 2)
+        The map's gradient at each point (A = ``along`` values of t, S = ``offsets``).
+    ends : ndarray of shape (N, P, 2, 2)
+    radii : ndarray of shape (N, P, 2)
+
+    Returns
+    -------
+    ndarray of shape (N, P, A, S, 6)
+    """
+    t = ((np.arange(along) + 0.5) / along)[:, None]                   # (A, 1)
+    d = ends[..., 1, :] - ends[..., 0, :]                              # (N, P, 2)
+    length = np.maximum(np.linalg.norm(d, axis=-1), 1e-9)[..., None, None]
+    ux, uy = (d[..., 0] / length[..., 0, 0])[..., None, None], (d[..., 1] / length[..., 0, 0]
+                                                                )[..., None, None]
+    gx, gy = grad[..., 0], grad[..., 1]                                # (N, P, A, S)
+    vu = gy * ux - gx * uy                                             # v.u, v = g^T R
+    gnx, gny = (gy - vu * ux) / length, (-gx - vu * uy) / length      # g^T dn/dd
+    r = radii[..., 0, None] + t[:, 0] * (radii[..., 1, None] - radii[..., 0, None])
+    sr = r[..., None] * offsets                                        # (N, P, A, S)
+    g_n = gx * -uy + gy * ux                                           # g . n
+    return np.stack([(1 - t) * gx - sr * gnx, (1 - t) * gy - sr * gny,
+                     t * gx + sr * gnx, t * gy + sr * gny,
+                     offsets * (1 - t) * g_n, offsets * t * g_n], axis=-1)
+
+
+def _coverage_derivatives(q: np.ndarray, ends: np.ndarray, radii: np.ndarray,
+                          tau: float) -> np.ndarray:
+    """d/d theta of a foreground sample's truncated distance min(max(D, 0), tau) to its
+    part, D = |q - a - t* d| - r(t*) with t* = clip((q - a).d / d.d, 0, 1).
+
+    With w = q - a - t* d and e = w / |w|: at fixed t, dD/da = -(1 - t) e, dD/db = -t e,
+    dD/dr_a = -(1 - t), dD/dr_b = -t; t* moves too (inside (0, 1) only), and since
+    e.d = 0 there, dD/dt* = -(r_b - r_a), with
+
+        dt*/da = (2 t d - d - (q - a)) / d.d,   dt*/db = ((q - a) - 2 t d) / d.d.
+
+    Parameters
+    ----------
+    q : ndarray of shape (N, K, 2)        the samples
+    ends : ndarray of shape (N, K, 2, 2)  each sample's part
+    radii : ndarray of shape (N, K, 2)
+
+    Returns
+    -------
+    ndarray of shape (N, K, 6); 0 where the distance is 0 (inside) or truncated
+    """
+    a, d = ends[..., 0, :], ends[..., 1, :] - ends[..., 0, :]
+    dd = np.maximum(np.sum(d * d, axis=-1), 1e-9)[..., None]          # (N, K, 1)
+    qa = q - a
+    t_raw = np.sum(qa * d, axis=-1, keepdims=True) / dd
+    t = np.clip(t_raw, 0, 1)
+    w = qa - t * d
+    rho = np.linalg.norm(w, axis=-1, keepdims=True)
+    e = w / np.maximum(rho, 1e-12)
+    ra, rb = radii[..., :1], radii[..., 1:]
+    D = rho - (ra + t * (rb - ra))
+    c = np.where((t_raw > 0) & (t_raw < 1), ra - rb, 0.0)             # dD/dt*
+    out = np.concatenate([-(1 - t) * e + c * (2 * t * d - d - qa) / dd,
+                          -t * e + c * (qa - 2 * t * d) / dd, -(1 - t), -t], axis=-1)
+    return np.where((D > 0) & (D < tau), out, 0.0)
+
+
 def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Camera,
                      feats: ChamferFeatures, config: ChamferConfig = ChamferConfig(),
-                     h_px: float = 1e-3, points: np.ndarray | None = None,
+                     points: np.ndarray | None = None,
                      points_steps: np.ndarray | None = None) -> np.ndarray:
     """The Jacobian of :func:`chamfer_residuals` by the chain rule through the parts.
 
@@ -371,10 +463,11 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
 
         dr / d delta_j = sum_k  (dr / d theta_{p(r),k}) (d theta_{p(r),k} / d delta_j)
 
-    with the first factor by forward differences of the residuals in each of the six
-    part parameters (all parts moved at once: 6 evaluations, not one per pose
-    parameter; the visibility of the outline and the part nearest to each foreground
-    sample held fixed) and the second by forward differences of the projection alone.
+    with the first factor analytic (the distance maps' bilinear gradients through the
+    sample points, :func:`_sample_point_derivatives`; the foreground samples' distances,
+    :func:`_coverage_derivatives`; the visibility of the outline and the part nearest
+    to each foreground sample held fixed) and the second by forward differences of the
+    projection alone.
 
     Parameters
     ----------
@@ -384,8 +477,6 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
         Y moved by ``eps`` along each of D tangent directions.
     eps : float
         The size of those steps.
-    h_px : float
-        Forward-difference step of the part parameters, pixels.
     points, points_steps : ndarray of shape (N, 16, 3) and (N D, 16, 3), optional
         The forward-kinematics points of Y and of Y_steps, if at hand.
 
@@ -397,20 +488,33 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
     ends, radii, depth = projected_parts(Y, camera, points)
     P = ends.shape[1]
     d0 = part_distances(ends, radii, feats, config, _bilinear, depth=depth, nearest=True)
-    r0 = _weighted_residuals(d0, config)
     theta = np.concatenate([ends.reshape(N, P, 4), radii], axis=-1)            # (N, P, 6)
     ends_s, radii_s, _ = projected_parts(Y_steps.reshape(N * D, -1), camera, points_steps)
     theta_s = np.concatenate([ends_s.reshape(N, D, P, 4), radii_s.reshape(N, D, P, 2)],
                              axis=-1)
     dtheta = (theta_s - theta[:, None]) / eps                                  # (N, D, P, 6)
-    dr = np.empty((N, r0.shape[1], 6))                                         # (N, R, 6)
-    for k in range(6):
-        moved = theta.copy()
-        moved[..., k] += h_px
-        dk = part_distances(moved[..., :4].reshape(N, P, 2, 2), moved[..., 4:], feats,
-                            config, _bilinear, visible=d0.visible,
-                            coverage_part=d0.coverage_part)
-        dr[..., k] = (_weighted_residuals(dk, config) - r0) / h_px
+    # dr / d theta of each residual, in the order of _weighted_residuals
+    tau, A, S_in = config.truncate_px, config.along, config.across
+    offsets = np.concatenate([np.linspace(-0.6, 0.6, S_in), [-1.0, 1.0]])
+    pts = part_points(ends, radii, A, offsets).reshape(N, P, A, len(offsets), 2)
+    grad = np.concatenate([_bilinear_gradient(feats.fg_dist, pts[..., :S_in, :]),
+                           _bilinear_gradient(feats.edge_dist, pts[..., S_in:, :])], axis=3)
+    dp = _sample_point_derivatives(grad, ends, radii, A, offsets)               # (N,P,A,S,6)
+    sil = dp[..., :S_in, :].reshape(N, -1, 6) * (
+        (d0.silhouette < tau) * np.sqrt(config.silhouette_weight / d0.silhouette.shape[1])
+    )[..., None]
+    edge = dp[..., S_in:, :].reshape(N, -1, 6) * (
+        (d0.edge < tau) * d0.visible * np.sqrt(config.edge_weight / d0.edge.shape[1])
+    )[..., None]
+    dr = [sil, edge]
+    K = d0.coverage.shape[1]
+    if K:
+        rows = np.arange(N)[:, None]
+        q = np.broadcast_to(feats.fg_points, (N, K, 2))
+        dr.append(_coverage_derivatives(q, ends[rows, d0.coverage_part],
+                                        radii[rows, d0.coverage_part], tau)
+                  * np.sqrt(config.coverage_weight / K))
+    dr = np.concatenate(dr, axis=1)                                            # (N, R, 6)
     n_in = d0.silhouette.shape[1] // P
     n_out = d0.edge.shape[1] // P
     owner = np.concatenate([np.broadcast_to(np.repeat(np.arange(P), n_in), (N, P * n_in)),
