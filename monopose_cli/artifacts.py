@@ -18,6 +18,7 @@ import numpy as np
 
 from stages.errors import InputError
 from stages.lift3d import PosePredictor
+from stages.limbs3d import LIMBS
 from stages.mocap import Clip
 from stages.moe import MixtureOfExperts
 
@@ -134,11 +135,13 @@ def _read_moe(g: h5py.Group) -> MixtureOfExperts:
 def save_predictor(path: Path | str, predictor: PosePredictor, config: dict,
                    inputs_hash: str, extra: dict | None = None,
                    temporal_rates: np.ndarray | None = None,
-                   heading: tuple[float, float, float] | None = None) -> None:
+                   heading: tuple[float, float, float] | None = None,
+                   limb_library: dict[str, np.ndarray] | None = None) -> None:
     """``models/ACTION.h5``: both MoEs, the feature options, the config and what the
     tracker (§6) learns from the train clips: the rates of change per pose coordinate
-    (its Sigma_T) and ``heading`` = (forward speed m/s, spread m/s, time scale s) of
-    :class:`stages.track3d.Heading`."""
+    (its Sigma_T), ``heading`` = (forward speed m/s, spread m/s, time scale s) of
+    :class:`stages.track3d.Heading` and the limbs' configurations
+    (:func:`stages.limbs3d.limb_library`)."""
     with atomic_h5(path) as f:
         stamp(f, "train-moe", config, inputs_hash)
         f.attrs["kind"] = "pose-predictor"
@@ -156,6 +159,12 @@ def save_predictor(path: Path | str, predictor: PosePredictor, config: dict,
         if heading is not None:
             d = f.create_dataset("heading", data=np.asarray(heading, float))
             d.attrs["fields"] = "forward speed (m/s), spread (m/s), velocity time scale (s)"
+        if limb_library is not None:
+            g = f.create_group("limb_library")
+            g.attrs["meaning"] = ("per limb: the two joint quaternions (root joint first, "
+                                  "w first) of each configuration")
+            for limb, configs in limb_library.items():
+                g.create_dataset(limb, data=np.asarray(configs, float))
 
 
 def load_predictor(path: Path | str) -> tuple[PosePredictor, dict]:
@@ -191,6 +200,17 @@ def load_heading(path: Path | str) -> tuple[float, float, float]:
             raise InputError(f"{path}: the model has no heading model for tracking; "
                              f"retrain it with `monopose train-moe`")
         return tuple(float(x) for x in f["heading"][()])
+
+
+def load_limb_library(path: Path | str) -> dict[str, np.ndarray]:
+    """The train clips' limb configurations (limb -> (L, 8)) stored with a MoE model."""
+    with open_artifact(path, "train-moe") as f:
+        g = f.get("limb_library")
+        if g is None or any(k not in g or g[k].ndim != 2 or g[k].shape[1] != 8
+                            for k in LIMBS):
+            raise InputError(f"{path}: the model has no limb library for tracking; "
+                             f"retrain it with `monopose train-moe`")
+        return {k: g[k][()] for k in LIMBS}
 
 
 # ------------------------------------------------------------ 2D limb model

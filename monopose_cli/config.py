@@ -38,6 +38,8 @@ class MoeConfig:
     seed: int = 0
     part_scale: bool = False
     ground_weight: float = 3.0   # feet-on-the-ground equation of the depth solve (0: off)
+    limb_library: int = 120      # limb configurations kept for the tracker's re-seating
+                                 # of whole limbs (stages.limbs3d), per limb
 
 
 @dataclass(frozen=True)
@@ -168,6 +170,7 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.moe.gamma_ridge >= 0, "moe.gamma_ridge", "must be >= 0"),
         (cfg.moe.max_iter >= 1, "moe.max_iter", "must be >= 1"),
         (cfg.moe.ground_weight >= 0, "moe.ground_weight", "must be >= 0"),
+        (cfg.moe.limb_library >= 1, "moe.limb_library", "must be >= 1"),
         (cfg.eval.azimuths >= 1, "eval.azimuths", "must be >= 1"),
         (-89 <= cfg.eval.elevation_deg <= 89, "eval.elevation_deg", "must be within -89..89"),
         (cfg.eval.distance_m > 0, "eval.distance_m", "must be > 0"),
@@ -202,6 +205,7 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.track.ground_sigma_m >= 0, "track.ground_sigma_m", "must be >= 0"),
         (cfg.track.balance_m >= 0, "track.balance_m", "must be >= 0"),
         (cfg.track.refine_iter >= 0, "track.refine_iter", "must be >= 0"),
+        (cfg.track.reseat_sweeps >= 0, "track.reseat_sweeps", "must be >= 0"),
         (cfg.track.restarts >= 1, "track.restarts", "must be >= 1"),
         (cfg.track.motion_m_per_s > 0, "track.motion_m_per_s", "must be > 0"),
         (cfg.track.heading_depth_noise >= 0, "track.heading_depth_noise", "must be >= 0"),

@@ -35,6 +35,7 @@ def _usable_moe(path: Path) -> bool:
     try:
         artifacts.load_temporal_rates(path)
         read_heading(path)               # present, and on this version's time scale
+        artifacts.load_limb_library(path)
         return True
     except InputError:
         return False

@@ -80,6 +80,7 @@ def train_moe(cfg: ActionConfig, mocap_path: Path, out: Path) -> dict:
     for w in caught:
         say(f"train-moe: warning: {w.message} (raise moe.max_iter to run EM longer)")
     seconds = time.perf_counter() - t0
+    from stages.limbs3d import limb_library
     from stages.track3d import HEADING_SMOOTH_S, heading_model, temporal_rates
     rates = temporal_rates([c.Y for c in clips], [c.fps for c in clips])
     heading = heading_model([c.Y for c in clips], [c.fps for c in clips])
@@ -90,7 +91,8 @@ def train_moe(cfg: ActionConfig, mocap_path: Path, out: Path) -> dict:
                              extra={"action": cfg.action, "train_seconds": seconds,
                                     "train_clips": json.dumps([c.name for c in clips])},
                              temporal_rates=rates,
-                             heading=(heading.speed, heading.sigma, HEADING_SMOOTH_S))
+                             heading=(heading.speed, heading.sigma, HEADING_SMOOTH_S),
+                             limb_library=limb_library(poses, m.limb_library, m.seed))
     return {"action": cfg.action, "pairs": len(pairs.features), "seconds": seconds,
             "theta_iterations": predictor.theta_model.n_iter_,
             "gamma_iterations": predictor.gamma_model.n_iter_, "out": str(out)}

@@ -21,7 +21,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from stages import chamfer, fit2d, track3d
+from stages import chamfer, fit2d, limbs3d, track3d
 from stages.body.skeleton import MARKER_NAMES, forward_kinematics
 from stages.errors import InputError
 from stages.features import compute_features
@@ -108,6 +108,54 @@ def refine_poses(poses: np.ndarray, camera, feats: list, person: np.ndarray, cha
     return out
 
 
+def frame_log_likelihood(Y: np.ndarray, camera, feats: chamfer.ChamferFeatures,
+                         chamfer_config: chamfer.ChamferConfig,
+                         stance: track3d.Stance | None) -> np.ndarray:
+    """log phi(I | Y) + the stance prior (n,) of poses Y (n, 47) against one frame."""
+    pts = forward_kinematics(Y).points           # once, for both terms
+    ll = chamfer.log_likelihood(Y, camera, feats, chamfer_config, pts)
+    if stance is not None:
+        ll = ll + track3d.stance_log_prior(Y, stance, pts)
+    return ll
+
+
+@dataclass
+class ReseatTask:
+    """Re-seat the limbs of a chunk of frames' poses on their frames (runs in a worker)."""
+
+    camera: object
+    chamfer_config: chamfer.ChamferConfig
+    library: dict
+    sweeps: int
+    stance: track3d.Stance | None = None
+
+    def __call__(self, poses: np.ndarray, feats: list) -> np.ndarray:
+        """poses (n, 47) of n frames -> (n, 47)."""
+        return np.stack([limbs3d.reseat_limbs(
+            Y, self.library, partial(frame_log_likelihood, camera=self.camera, feats=f,
+                                     chamfer_config=self.chamfer_config, stance=self.stance),
+            self.sweeps) for Y, f in zip(poses, feats)])
+
+
+def reseat_poses(poses: np.ndarray, camera, feats: list, person: np.ndarray, library: dict,
+                 chamfer_config, config, jobs: int, progress: bool,
+                 stance: track3d.Stance | None) -> np.ndarray:
+    """The tracked poses (T, 47) with each limb re-seated on its frame
+    (:func:`stages.limbs3d.reseat_limbs`, ``config.reseat_sweeps`` sweeps); frames
+    without a person keep theirs."""
+    out = np.array(poses, float)
+    frames = np.flatnonzero(person)
+    if len(frames) == 0:
+        return out
+    chunks = chunks_of(frames.tolist(), 4)
+    results = map_tasks(ReseatTask(camera, chamfer_config, library, config.reseat_sweeps,
+                                   stance),
+                        [(poses[c], [feats[t] for t in c]) for c in chunks], jobs, progress,
+                        "track: limbs", [len(c) for c in chunks])
+    out[frames] = track3d.normalise_pose(np.concatenate(list(results)))
+    return out
+
+
 @dataclass
 class FrameLikelihood:
     """log phi(I_t | Y) + the stance prior, frame by frame (picklable for the workers)."""
@@ -121,11 +169,8 @@ class FrameLikelihood:
     def __call__(self, t: int, Y: np.ndarray) -> np.ndarray:
         if not self.person[t]:   # no person in the image: the temporal model bridges it
             return np.zeros(len(Y))
-        pts = forward_kinematics(Y).points           # once, for both terms
-        ll = chamfer.log_likelihood(Y, self.camera, self.feats[t], self.chamfer_config, pts)
-        if self.stance is not None:
-            ll = ll + track3d.stance_log_prior(Y, self.stance, pts)
-        return ll
+        return frame_log_likelihood(Y, self.camera, self.feats[t], self.chamfer_config,
+                                    self.stance)
 
     def frames(self, Y: np.ndarray) -> np.ndarray:
         """The log-likelihoods (T, K) of every frame's candidate poses Y (T, K, 47)."""
@@ -175,6 +220,7 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     check_frame_count(run_dir / "moe.h5", len(expected), info)
     rates = artifacts.load_temporal_rates(model_path)
     heading = read_heading(model_path) if config.heading else None
+    library = artifacts.load_limb_library(model_path) if config.reseat_sweeps > 0 else None
     fps = info.fps or DEFAULT_FPS
     cfg = {"track": dataclasses.asdict(config), "chamfer": dataclasses.asdict(chamfer_config),
            "fps": fps}
@@ -221,6 +267,10 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
         runs, path = resolve_depth_mirror(runs, path, heading, camera, feats, person, loglik,
                                           chamfer_config, config, fps, jobs, progress, stance)
     res = track3d.pick_path(runs, path)
+    if library is not None:
+        res.pose = reseat_poses(res.pose, camera, feats, person, library, chamfer_config,
+                                config, jobs, progress, stance)
+        res.log_likelihood = loglik.frames(res.pose[:, None])[:, 0]
     if config.smooth_s > 0:
         res.pose = smooth_and_refit(res.pose, camera, feats, person, chamfer_config, config,
                                     fps, jobs, progress, stance)

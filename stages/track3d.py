@@ -62,6 +62,9 @@ class TrackConfig:
     mirror_refine_iter: int = 3     # LM iterations fitting each mirrored candidate
     smooth_s: float = 0.1           # the reported track's Gaussian smoothing over time (s;
                                     # 0: off; chosen on the train renders)
+    reseat_sweeps: int = 2          # the combined track's limbs re-seated on the images
+                                    # from the model's limb library, sweeps over the four
+                                    # limbs (stages.limbs3d; 0: off), before smoothing
     refit_root_m: float = 0.3       # the smoothed track fitted to the images once more,
                                     # root prior std (m) around it, and smoothed again
                                     # (0: off; chosen on the train renders)

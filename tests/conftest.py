@@ -48,3 +48,20 @@ def render_clip(out: Path, clip: str = "walker/turn_left1", fps: float = 4) -> P
                         "--fps", str(fps), "--out", str(out)], capture_output=True, text=True)
     assert r.returncode == 0, r.stderr
     return out
+
+
+@pytest.fixture(scope="session")
+def rendered():
+    """A rendered walking frame: its true pose (47,), camera and Chamfer features."""
+    from stages import chamfer, mocap, render
+    from stages.features import compute_features
+
+    clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
+    Y = clip.Y[:12]
+    cam = render.default_camera(clip.Y, azimuth=60.0)
+    r = render.SequenceRenderer(Y, cam, clip.fps)
+    frame = r.render(10).image
+    feats = compute_features(frame, r.background())
+    cf = chamfer.chamfer_features(feats.fg, feats.edges, chamfer.ChamferConfig(),
+                                  np.random.default_rng(0))
+    return Y[10], cam, cf

@@ -105,6 +105,9 @@ def fx(tmp_path_factory):
     _stamped(d / "moe_model.h5", "train-moe", attrs={"kind": "pose-predictor"})
     _stamped(d / "moe_no_heading.h5", "train-moe", {"temporal_rates": np.ones(47)},
              attrs={"kind": "pose-predictor"})
+    _stamped(d / "moe_no_library.h5", "train-moe",
+             {"temporal_rates": np.ones(47), "heading": np.array([0.9, 0.2, 0.5])},
+             attrs={"kind": "pose-predictor"})
     _stamped(d / "limbs_v99.h5", "train-limbs", attrs={"kind": "limb-model"}, version=99)
     (d / "notes.h5").write_text("a text file, not a model\n")
     # run folders, each with just the inputs its stage reads
@@ -197,6 +200,8 @@ CASES = [
      ["{d}/run_track/track.h5"]),
     ("model without a heading model", "track {d}/run_track --model {d}/moe_no_heading.h5",
      ["moe_no_heading.h5", "heading", "train-moe"], ["{d}/run_track/track.h5"]),
+    ("model without a limb library", "track {d}/run_track --model {d}/moe_no_library.h5",
+     ["moe_no_library.h5", "limb library", "train-moe"], ["{d}/run_track/track.h5"]),
     ("config out of range", "track {d}/run_track --model {d}/moe_model.h5 "
      "--config {d}/out_of_range.toml", ["out_of_range.toml", "track.n_particles"],
      ["{d}/run_track/track.h5"]),

@@ -4,10 +4,9 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
-from stages import chamfer, mocap, nbp, render, track3d
+from stages import chamfer, mocap, nbp, track3d
 from stages.body import quaternion as quat
 from stages.body.skeleton import theta_slice
-from stages.features import compute_features
 
 
 # ------------------------------------------------------------ Kalman smoother
@@ -104,19 +103,6 @@ def test_continuous_reference_removes_sign_flips():
 
 
 # ------------------------------------------------------------ Chamfer likelihood
-@pytest.fixture(scope="module")
-def rendered():
-    clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
-    Y = clip.Y[:12]
-    cam = render.default_camera(clip.Y, azimuth=60.0)
-    r = render.SequenceRenderer(Y, cam, clip.fps)
-    frame = r.render(10).image
-    feats = compute_features(frame, r.background())
-    cf = chamfer.chamfer_features(feats.fg, feats.edges, chamfer.ChamferConfig(),
-                                  np.random.default_rng(0))
-    return Y[10], cam, cf
-
-
 def perturbed(Y: np.ndarray, rng: np.random.Generator) -> list:
     """The true pose moved, with single joints turned, and turned about the vertical."""
     out = []
