@@ -4,10 +4,11 @@
 The per-frame image features (silhouette and edge distance maps) are computed in
 parallel, then the runs of the chain smoother over the batch (one per worker), then
 the fit of every run's poses to their frames, their combination, the depth mirrors'
-fit and the combination again under the heading prior, and the combined track's
-smoothing over time (with one more fit to the images between two smoothings). The
-artifact is written atomically and reused when its config and inputs are unchanged; a
-killed run leaves no ``track.h5`` and simply runs again.
+fit and the combination again under the heading prior, the combined track's limbs
+re-seated on the images (stages.limbs3d), and its smoothing over time (with one more
+fit to the images between two smoothings). The artifact is written atomically and
+reused when its config and inputs are unchanged; a killed run leaves no ``track.h5``
+and simply runs again.
 """
 from __future__ import annotations
 
@@ -89,6 +90,21 @@ class RefineTask:
                          for Y, f in zip(poses, feats)])
 
 
+def map_frames(task, poses: np.ndarray, feats: list, person: np.ndarray, label: str,
+               jobs: int, progress: bool) -> np.ndarray:
+    """``task(poses (n, ...), feats (n,)) -> poses`` over the frames with a person, in
+    parallel chunks of 4 frames; frames without one keep their poses (T, ...)."""
+    out = np.array(poses, float)
+    frames = np.flatnonzero(person)
+    if len(frames) == 0:
+        return out
+    chunks = chunks_of(frames.tolist(), 4)
+    results = map_tasks(task, [(poses[c], [feats[t] for t in c]) for c in chunks], jobs,
+                        progress, label, [len(c) for c in chunks])
+    out[frames] = track3d.normalise_pose(np.concatenate(list(results)))
+    return out
+
+
 def refine_poses(poses: np.ndarray, camera, feats: list, person: np.ndarray, chamfer_config,
                  config, jobs: int, progress: bool, stance: track3d.Stance | None = None,
                  n_iter: int | None = None, root_m: float | None = None) -> np.ndarray:
@@ -96,16 +112,8 @@ def refine_poses(poses: np.ndarray, camera, feats: list, person: np.ndarray, cha
     the starting pose as the prior mean (:func:`stages.fit2d.refine_to_image`), and the
     :func:`stages.track3d.stance_residuals` as a prior when ``stance`` is given. Frames
     without a person (``person`` (T,) False) keep their starting poses."""
-    out = np.array(poses, float)
-    frames = np.flatnonzero(person)
-    if len(frames) == 0:
-        return out
-    chunks = chunks_of(frames.tolist(), 4)
-    results = map_tasks(RefineTask(camera, chamfer_config, config, stance, n_iter, root_m),
-                        [(poses[c], [feats[t] for t in c]) for c in chunks], jobs, progress,
-                        "track: refine", [len(c) for c in chunks])
-    out[frames] = track3d.normalise_pose(np.concatenate(list(results)))
-    return out
+    return map_frames(RefineTask(camera, chamfer_config, config, stance, n_iter, root_m),
+                      poses, feats, person, "track: refine", jobs, progress)
 
 
 def frame_log_likelihood(Y: np.ndarray, camera, feats: chamfer.ChamferFeatures,
@@ -143,17 +151,8 @@ def reseat_poses(poses: np.ndarray, camera, feats: list, person: np.ndarray, lib
     """The tracked poses (T, 47) with each limb re-seated on its frame
     (:func:`stages.limbs3d.reseat_limbs`, ``config.reseat_sweeps`` sweeps); frames
     without a person keep theirs."""
-    out = np.array(poses, float)
-    frames = np.flatnonzero(person)
-    if len(frames) == 0:
-        return out
-    chunks = chunks_of(frames.tolist(), 4)
-    results = map_tasks(ReseatTask(camera, chamfer_config, library, config.reseat_sweeps,
-                                   stance),
-                        [(poses[c], [feats[t] for t in c]) for c in chunks], jobs, progress,
-                        "track: limbs", [len(c) for c in chunks])
-    out[frames] = track3d.normalise_pose(np.concatenate(list(results)))
-    return out
+    return map_frames(ReseatTask(camera, chamfer_config, library, config.reseat_sweeps,
+                                 stance), poses, feats, person, "track: limbs", jobs, progress)
 
 
 @dataclass
@@ -270,10 +269,10 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     if library is not None:
         res.pose = reseat_poses(res.pose, camera, feats, person, library, chamfer_config,
                                 config, jobs, progress, stance)
-        res.log_likelihood = loglik.frames(res.pose[:, None])[:, 0]
     if config.smooth_s > 0:
         res.pose = smooth_and_refit(res.pose, camera, feats, person, chamfer_config, config,
                                     fps, jobs, progress, stance)
+    if library is not None or config.smooth_s > 0:
         res.log_likelihood = loglik.frames(res.pose[:, None])[:, 0]
     image_px = np.array([chamfer.mean_distance(res.pose[t][None], camera, feats[t],
                                                chamfer_config)[0] if person[t] else np.nan

@@ -400,9 +400,9 @@ def _sample_point_derivatives(grad: np.ndarray, ends: np.ndarray, radii: np.ndar
     """
     t = ((np.arange(along) + 0.5) / along)[:, None]                   # (A, 1)
     d = ends[..., 1, :] - ends[..., 0, :]                              # (N, P, 2)
-    length = np.maximum(np.linalg.norm(d, axis=-1), 1e-9)[..., None, None]
-    ux, uy = (d[..., 0] / length[..., 0, 0])[..., None, None], (d[..., 1] / length[..., 0, 0]
-                                                                )[..., None, None]
+    L = np.maximum(np.linalg.norm(d, axis=-1), 1e-9)                  # (N, P)
+    ux, uy = (d[..., 0] / L)[..., None, None], (d[..., 1] / L)[..., None, None]
+    length = L[..., None, None]
     gx, gy = grad[..., 0], grad[..., 1]                                # (N, P, A, S)
     vu = gy * ux - gx * uy                                             # v.u, v = g^T R
     gnx, gny = (gy - vu * ux) / length, (-gx - vu * uy) / length      # g^T dn/dd
