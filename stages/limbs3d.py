@@ -95,11 +95,23 @@ def reseat_limbs(Y: np.ndarray, library: dict[str, np.ndarray],
     -------
     ndarray of shape (47,): the pose, each limb in its best configuration (the one it
     had, when no library entry scores higher).
+
+    A limb is not tried again while no limb has changed since it was last tried (the
+    same candidates would score the same), so a converged sweep costs nothing.
     """
     y = np.array(Y, float)
+    tried_at = {limb: -1 for limb in library}        # step of each limb's last try
+    changed_at = 0                                   # step of the last change (or start)
+    step = 0
     for _ in range(sweeps):
         for limb, configs in library.items():
+            step += 1
+            if tried_at[limb] >= changed_at:
+                continue
+            tried_at[limb] = step
             cand = np.repeat(y[None], len(configs) + 1, axis=0)
             cand[1:, limb_columns(limb)] = configs                 # row 0: as it is
-            y = cand[int(np.argmax(log_likelihood(cand)))]
+            best = int(np.argmax(log_likelihood(cand)))
+            if best > 0:
+                y, changed_at = cand[best], step
     return y

@@ -64,6 +64,13 @@ def test_block_ascent_finds_the_brute_force_best_of_independent_limbs():
     best = cand[np.argmax(log_lik(cand))]
     np.testing.assert_allclose(got, best)
     assert log_lik(got[None])[0] > log_lik(start[None])[0]
+    # from the optimum nothing moves: the first sweep tries each limb once, the second
+    # tries none (no limb changed since)
+    calls = []
+    again = limbs3d.reseat_limbs(got, library, lambda Y: calls.append(1) or log_lik(Y),
+                                 sweeps=2)
+    np.testing.assert_array_equal(again, got)
+    assert len(calls) == 4
 
 
 def test_a_misplaced_arm_is_reseated_on_the_rendered_frame(rendered):
