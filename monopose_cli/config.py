@@ -206,6 +206,7 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.track.balance_m >= 0, "track.balance_m", "must be >= 0"),
         (cfg.track.refine_iter >= 0, "track.refine_iter", "must be >= 0"),
         (cfg.track.reseat_sweeps >= 0, "track.reseat_sweeps", "must be >= 0"),
+        (cfg.track.rounds >= 1, "track.rounds", "must be >= 1"),
         (cfg.track.restarts >= 1, "track.restarts", "must be >= 1"),
         (cfg.track.motion_m_per_s > 0, "track.motion_m_per_s", "must be > 0"),
         (cfg.track.heading_depth_noise >= 0, "track.heading_depth_noise", "must be >= 0"),

@@ -4,11 +4,11 @@
 The per-frame image features (silhouette and edge distance maps) are computed in
 parallel, then the runs of the chain smoother over the batch (one per worker), then
 the fit of every run's poses to their frames, their combination, the depth mirrors'
-fit and the combination again under the heading prior, the combined track's limbs
-re-seated on the images (stages.limbs3d), and its smoothing over time (with one more
-fit to the images between two smoothings). The artifact is written atomically and
-reused when its config and inputs are unchanged; a killed run leaves no ``track.h5``
-and simply runs again.
+fit and the combination again under the heading prior, then ``track.rounds`` rounds of
+the combined track's limbs re-seated on the images (stages.limbs3d) and its smoothing
+over time (with one more fit to the images between two smoothings). The artifact is
+written atomically and reused when its config and inputs are unchanged; a killed run
+leaves no ``track.h5`` and simply runs again.
 """
 from __future__ import annotations
 
@@ -266,12 +266,13 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
         runs, path = resolve_depth_mirror(runs, path, heading, camera, feats, person, loglik,
                                           chamfer_config, config, fps, jobs, progress, stance)
     res = track3d.pick_path(runs, path)
-    if library is not None:
-        res.pose = reseat_poses(res.pose, camera, feats, person, library, chamfer_config,
-                                config, jobs, progress, stance)
-    if config.smooth_s > 0:
-        res.pose = smooth_and_refit(res.pose, camera, feats, person, chamfer_config, config,
-                                    fps, jobs, progress, stance)
+    for _ in range(config.rounds):        # alternate between the images and time
+        if library is not None:
+            res.pose = reseat_poses(res.pose, camera, feats, person, library,
+                                    chamfer_config, config, jobs, progress, stance)
+        if config.smooth_s > 0:
+            res.pose = smooth_and_refit(res.pose, camera, feats, person, chamfer_config,
+                                        config, fps, jobs, progress, stance)
     if library is not None or config.smooth_s > 0:
         res.log_likelihood = loglik.frames(res.pose[:, None])[:, 0]
     image_px = np.array([chamfer.mean_distance(res.pose[t][None], camera, feats[t],

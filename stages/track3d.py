@@ -65,6 +65,8 @@ class TrackConfig:
     reseat_sweeps: int = 2          # the combined track's limbs re-seated on the images
                                     # from the model's limb library, sweeps over the four
                                     # limbs (stages.limbs3d; 0: off), before smoothing
+    rounds: int = 2                 # rounds of re-seating, smoothing, refit, smoothing
+                                    # (chosen on the train renders from 1, 2, 3)
     refit_root_m: float = 0.3       # the smoothed track fitted to the images once more,
                                     # root prior std (m) around it, and smoothed again
                                     # (0: off; chosen on the train renders)
