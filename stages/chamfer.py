@@ -271,6 +271,8 @@ class PointDistances:
     coverage_part : ndarray of shape (N, K) the part nearest to each foreground sample
                                             (None unless asked for)
     bad : ndarray of shape (N,)             poses with a part behind the camera
+    points : ndarray of shape (N, P, A, S, 2) the sample points of every part: A along
+                                            its axis, S = :func:`sample_offsets` across
     """
 
     silhouette: np.ndarray
@@ -279,6 +281,14 @@ class PointDistances:
     coverage: np.ndarray
     coverage_part: np.ndarray | None
     bad: np.ndarray
+    points: np.ndarray
+
+
+def sample_offsets(config: ChamferConfig) -> np.ndarray:
+    """The sample points' offsets across each part, in units of its local radius:
+    ``config.across`` interior points over -0.6 .. 0.6, then the two outline points
+    -1 and +1. Shape (across + 2,)."""
+    return np.concatenate([np.linspace(-0.6, 0.6, config.across), [-1.0, 1.0]])
 
 
 def point_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
@@ -318,13 +328,12 @@ def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures,
     """
     tau = config.truncate_px
     N, P = ends.shape[:2]
-    # interior points (across -0.6 .. 0.6 of the radius) and outline points (+-1) in one
-    # pass over the parts' axes
-    offsets = np.concatenate([np.linspace(-0.6, 0.6, config.across), [-1.0, 1.0]])
-    pts = part_points(ends, radii, config.along, offsets).reshape(N, P, config.along,
-                                                                  len(offsets), 2)
-    inner = pts[..., :config.across, :].reshape(N, -1, 2)
-    outline = pts[..., config.across:, :].reshape(N, -1, 2)
+    # interior and outline points in one pass over the parts' axes
+    offsets = sample_offsets(config)
+    samples = part_points(ends, radii, config.along, offsets).reshape(N, P, config.along,
+                                                                      len(offsets), 2)
+    inner = samples[..., :config.across, :].reshape(N, -1, 2)
+    outline = samples[..., config.across:, :].reshape(N, -1, 2)
     ends_d, radii_d = ends.astype(dtype, copy=False), radii.astype(dtype, copy=False)
     if visible is None:
         visible = outline_visibility(outline.astype(dtype, copy=False), ends_d, radii_d, depth)
@@ -346,7 +355,7 @@ def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures,
         silhouette=np.minimum(lookup(feats.fg_dist, inner, tau), tau),
         edge=np.minimum(lookup(feats.edge_dist, outline, tau), tau),
         visible=visible, coverage=cov, coverage_part=coverage_part,
-        bad=~np.all(np.isfinite(ends), axis=(1, 2, 3)))
+        bad=~np.all(np.isfinite(ends), axis=(1, 2, 3)), points=samples)
 
 
 def _weighted_residuals(d: PointDistances, config: ChamferConfig) -> np.ndarray:
@@ -415,7 +424,7 @@ def _sample_point_derivatives(grad: np.ndarray, ends: np.ndarray, radii: np.ndar
 
 
 def _coverage_derivatives(q: np.ndarray, ends: np.ndarray, radii: np.ndarray,
-                          tau: float) -> np.ndarray:
+                          active: np.ndarray) -> np.ndarray:
     """d/d theta of a foreground sample's truncated distance min(max(D, 0), tau) to its
     part, D = |q - a - t* d| - r(t*) with t* = clip((q - a).d / d.d, 0, 1).
 
@@ -430,10 +439,12 @@ def _coverage_derivatives(q: np.ndarray, ends: np.ndarray, radii: np.ndarray,
     q : ndarray of shape (N, K, 2)        the samples
     ends : ndarray of shape (N, K, 2, 2)  each sample's part
     radii : ndarray of shape (N, K, 2)
+    active : ndarray of shape (N, K), bool
+        Where the truncated distance is neither 0 (inside) nor truncated.
 
     Returns
     -------
-    ndarray of shape (N, K, 6); 0 where the distance is 0 (inside) or truncated
+    ndarray of shape (N, K, 6); 0 where not ``active``
     """
     a, d = ends[..., 0, :], ends[..., 1, :] - ends[..., 0, :]
     dd = np.maximum(np.sum(d * d, axis=-1), 1e-9)[..., None]          # (N, K, 1)
@@ -444,11 +455,10 @@ def _coverage_derivatives(q: np.ndarray, ends: np.ndarray, radii: np.ndarray,
     rho = np.linalg.norm(w, axis=-1, keepdims=True)
     e = w / np.maximum(rho, 1e-12)
     ra, rb = radii[..., :1], radii[..., 1:]
-    D = rho - (ra + t * (rb - ra))
     c = np.where((t_raw > 0) & (t_raw < 1), ra - rb, 0.0)             # dD/dt*
     out = np.concatenate([-(1 - t) * e + c * (2 * t * d - d - qa) / dd,
                           -t * e + c * (qa - 2 * t * d) / dd, -(1 - t), -t], axis=-1)
-    return np.where((D > 0) & (D < tau), out, 0.0)
+    return np.where(active[..., None], out, 0.0)
 
 
 def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Camera,
@@ -494,12 +504,11 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
                              axis=-1)
     dtheta = (theta_s - theta[:, None]) / eps                                  # (N, D, P, 6)
     # dr / d theta of each residual, in the order of _weighted_residuals
-    tau, A, S_in = config.truncate_px, config.along, config.across
-    offsets = np.concatenate([np.linspace(-0.6, 0.6, S_in), [-1.0, 1.0]])
-    pts = part_points(ends, radii, A, offsets).reshape(N, P, A, len(offsets), 2)
+    tau, S_in, pts = config.truncate_px, config.across, d0.points
     grad = np.concatenate([_bilinear_gradient(feats.fg_dist, pts[..., :S_in, :]),
                            _bilinear_gradient(feats.edge_dist, pts[..., S_in:, :])], axis=3)
-    dp = _sample_point_derivatives(grad, ends, radii, A, offsets)               # (N,P,A,S,6)
+    dp = _sample_point_derivatives(grad, ends, radii, config.along,
+                                   sample_offsets(config))                      # (N,P,A,S,6)
     sil = dp[..., :S_in, :].reshape(N, -1, 6) * (
         (d0.silhouette < tau) * np.sqrt(config.silhouette_weight / d0.silhouette.shape[1])
     )[..., None]
@@ -512,7 +521,8 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
         rows = np.arange(N)[:, None]
         q = np.broadcast_to(feats.fg_points, (N, K, 2))
         dr.append(_coverage_derivatives(q, ends[rows, d0.coverage_part],
-                                        radii[rows, d0.coverage_part], tau)
+                                        radii[rows, d0.coverage_part],
+                                        (d0.coverage > 0) & (d0.coverage < tau))
                   * np.sqrt(config.coverage_weight / K))
     dr = np.concatenate(dr, axis=1)                                            # (N, R, 6)
     n_in = d0.silhouette.shape[1] // P

@@ -155,10 +155,10 @@ class LimbConditional:
         # wrapping the angle difference by -2 pi k moves z_c by -2 pi k P_c[2]
         self._wrap_step = (2 * np.pi * P[:, 2, :, None]).astype(np.float32)   # (C, 5, 1)
         self._mean_angle = self.means[:, 2:3].astype(np.float32)              # (C, 1)
-        self._log_norm = (np.log(np.maximum(self.weights, 1e-300))
-                          - np.sum(np.log(np.diagonal(self._chol, axis1=1, axis2=2)), 1)
-                          - 0.5 * REL_DIM * np.log(2 * np.pi))
-        self._log_norm32 = self._log_norm.astype(np.float32)
+        log_norm = (np.log(np.maximum(self.weights, 1e-300))
+                    - np.sum(np.log(np.diagonal(self._chol, axis1=1, axis2=2)), 1)
+                    - 0.5 * REL_DIM * np.log(2 * np.pi))
+        self._log_norm32 = log_norm.astype(np.float32)
 
     def log_density(self, x_from: np.ndarray, x_to: np.ndarray) -> np.ndarray:
         """log psi(x_to[m] | x_from[n]), shape (n, m).

@@ -226,12 +226,15 @@ def _best_block(model: LimbModel, view: int, candidates: list, pairwise: dict,
                 u = u + model.conditional(view, a, b).log_density(C, X[b:b + 1])[:, 0]
         return u
 
-    current = sum(float(unary(p, X[p:p + 1])[0]) for p in block) + sum(
+    # each part's unary at its current state (row 0) and at its candidates, in one
+    # evaluation (the other parts' coverage mask painted once per part)
+    u = [unary(p, np.vstack([X[p:p + 1], candidates[p]])) for p in block]
+    current = sum(float(up[0]) for up in u) + sum(
         float(model.conditional(view, a, b).log_density(X[a:a + 1], X[b:b + 1])[0, 0])
         for a, b in zip(block[:-1], block[1:]))
     # the block is a chain (parent first): exact max-product over its candidates
     chain = [(k - 1, k) for k in range(1, len(block))]
-    idx, best = tree_max_product(chain, [unary(p, candidates[p]) for p in block],
+    idx, best = tree_max_product(chain, [up[1:] for up in u],
                                  lambda a, b: pairwise[(block[a], block[b])])
     return np.stack([candidates[p][i] for p, i in zip(block, idx)]), best - current
 
