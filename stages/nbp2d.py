@@ -58,6 +58,10 @@ class Nbp2dConfig:
     union_block_sweeps: int = 3    # > 0: before that, at most this many sweeps of block
                                    # ascent of that score over the candidates, from the
                                    # joint MAP (union2d.union_block_map)
+    union_pair_blocks: bool = True # the block ascent also moves both arms / both legs
+                                   # together (union2d._best_limb_pair)
+    torso_starts: int = 3          # and starts again from this many other distinct torso
+                                   # candidates (union2d.union_block_search)
     joint_map: bool = True         # candidates: the joint MAP over belief particles and
                                    # proposals (else each belief's best particle)
     joint_samples: int = 9         # whole 2D poses drawn per candidate from that tree
@@ -306,8 +310,9 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
             # limbs moved to unexplained silhouette; the mirror is then X's own (an
             # ascent of its own may relabel single limbs, which the video cannot undo)
             X0 = joint_map(model, v, cand, log_phi, pw)[0]
-            X = union2d.union_block_map(model, v, cand, pw, X0, features,
-                                        config.union_weight, config.union_block_sweeps)[0]
+            X = union2d.union_block_search(model, v, cand, log_phi[0], pw, X0, features,
+                                           config.union_weight, config.union_block_sweeps,
+                                           config.union_pair_blocks, config.torso_starts)[0]
             Xm, Jm = X[mirror], J[:, mirror]
         elif config.joint_map:
             X = joint_map(model, v, cand, log_phi, pw)[0]

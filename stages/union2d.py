@@ -155,7 +155,7 @@ UNION_BLOCKS = ((2, 3), (4, 5), (6, 7), (8, 9), (1,), (0,))
 
 def union_block_map(model: LimbModel, view: int, candidates: list, pairwise: dict,
                     X0: np.ndarray, features: Features, weight: float,
-                    sweeps: int = 3) -> tuple[np.ndarray, float]:
+                    sweeps: int = 3, pairs: bool = False) -> tuple[np.ndarray, float]:
     """A better configuration over discrete part candidates under the union score J,
     by block coordinate ascent.
 
@@ -171,8 +171,10 @@ def union_block_map(model: LimbModel, view: int, candidates: list, pairwise: dic
     (:func:`_new_coverage`), maximised exactly over all candidate pairs. Unlike the
     joint MAP under the per-part likelihoods (two parts may claim one limb there), a
     limb's pixels already covered by another part gain nothing, and free silhouette
-    pulls a whole limb onto it. Blocks are visited in turn (UNION_BLOCKS) until none
-    moves or ``sweeps`` sweeps are done.
+    pulls a whole limb onto it. Blocks are visited in turn (UNION_BLOCKS), with
+    ``pairs`` then both arms and both legs together (:func:`_best_limb_pair`, for two
+    limbs on one and left and right exchanged), until none moves or ``sweeps`` sweeps
+    are done.
 
     Parameters
     ----------
@@ -195,9 +197,42 @@ def union_block_map(model: LimbModel, view: int, candidates: list, pairwise: dic
             if gain > 1e-6:
                 X[list(block)] = states
                 moved = True
+        for pair in LIMB_PAIRS if pairs else ():
+            states, gain = _best_limb_pair(model, view, candidates, pairwise, X, pair,
+                                           features, weight, longest)
+            if gain > 1e-6:
+                X[list(pair[0] + pair[1])] = states
+                moved = True
         if not moved:
             break
     return X, configuration_score(model, view, X, features, weight)
+
+
+def union_block_search(model: LimbModel, view: int, candidates: list,
+                       torso_log_phi: np.ndarray, pairwise: dict, X0: np.ndarray,
+                       features: Features, weight: float, sweeps: int = 3,
+                       pairs: bool = False, torso_starts: int = 0) -> tuple[np.ndarray, float]:
+    """:func:`union_block_map` from X0 and from X0 with its torso replaced by each of
+    the ``torso_starts`` most likely torso candidates (by ``torso_log_phi`` (n_0,),
+    log phi at ``candidates[0]``) lying at least 0.1 m (at their scale) from X0's and
+    each other's: a wrong torso holds every limb's conditional wrong, and no block
+    move alone leaves it. The configuration of the highest J is returned."""
+    best = union_block_map(model, view, candidates, pairwise, X0, features, weight,
+                           sweeps, pairs)
+    torsos = [X0[0]]
+    for i in np.argsort(-torso_log_phi):
+        if len(torsos) > torso_starts:
+            break
+        c = candidates[0][i]
+        if all(np.hypot(*(c[:2] - t[:2])) > 0.1 * c[3] for t in torsos):
+            torsos.append(c)
+            Xs = np.array(X0, float)
+            Xs[0] = c
+            found = union_block_map(model, view, candidates, pairwise, Xs, features,
+                                    weight, sweeps, pairs)
+            if found[1] > best[1]:
+                best = found
+    return best
 
 
 def grid_states(candidates: list) -> list:
@@ -205,6 +240,21 @@ def grid_states(candidates: list) -> list:
     sized (:func:`_inside_values`): the longest in the image, so that no candidate's
     grid is coarser than ``DENSE_PX``."""
     return [C[np.argmax(C[:, 3] * C[:, 4])] for C in candidates]
+
+
+def _block_unary(model: LimbModel, view: int, features: Features, weight: float,
+                 X: np.ndarray, others: list, p: int, C: np.ndarray,
+                 grid_on: np.ndarray) -> np.ndarray:
+    """w cov(C | X_others) + the conditionals of part p's edges to parts in ``others``,
+    at p's states C (m, 5), shape (m,) (the unary of a block's part, see
+    :func:`union_block_map`)."""
+    u = weight * _new_coverage(features, C, p, X[others], others, grid_on)
+    for a, b in KINEMATIC_EDGES:
+        if b == p and a in others:
+            u = u + model.conditional(view, a, b).log_density(X[a:a + 1], C)[0]
+        elif a == p and b in others:
+            u = u + model.conditional(view, a, b).log_density(C, X[b:b + 1])[:, 0]
+    return u
 
 
 def _best_block(model: LimbModel, view: int, candidates: list, pairwise: dict,
@@ -215,20 +265,10 @@ def _best_block(model: LimbModel, view: int, candidates: list, pairwise: dict,
     :func:`union_block_map`; ``longest``: the candidates' :func:`grid_states`), and how
     much higher their J is than the block's current states'."""
     others = [q for q in range(N_PARTS) if q not in block]
-
-    def unary(p: int, C: np.ndarray) -> np.ndarray:
-        """w cov(C | X_-B) + the conditionals of p's edges to parts outside the block."""
-        u = weight * _new_coverage(features, C, p, X[others], others, longest[p])
-        for a, b in KINEMATIC_EDGES:
-            if b == p and a in others:
-                u = u + model.conditional(view, a, b).log_density(X[a:a + 1], C)[0]
-            elif a == p and b in others:
-                u = u + model.conditional(view, a, b).log_density(C, X[b:b + 1])[:, 0]
-        return u
-
     # each part's unary at its current state (row 0) and at its candidates, in one
     # evaluation (the other parts' coverage mask painted once per part)
-    u = [unary(p, np.vstack([X[p:p + 1], candidates[p]])) for p in block]
+    u = [_block_unary(model, view, features, weight, X, others, p,
+                      np.vstack([X[p:p + 1], candidates[p]]), longest[p]) for p in block]
     current = sum(float(up[0]) for up in u) + sum(
         float(model.conditional(view, a, b).log_density(X[a:a + 1], X[b:b + 1])[0, 0])
         for a, b in zip(block[:-1], block[1:]))
@@ -237,6 +277,86 @@ def _best_block(model: LimbModel, view: int, candidates: list, pairwise: dict,
     idx, best = tree_max_product(chain, [up[1:] for up in u],
                                  lambda a, b: pairwise[(block[a], block[b])])
     return np.stack([candidates[p][i] for p, i in zip(block, idx)]), best - current
+
+
+#: The pairs of limbs that :func:`union_block_map` also moves together: the arms, the legs.
+LIMB_PAIRS = (((2, 3), (4, 5)), ((6, 7), (8, 9)))
+
+
+def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: dict,
+                     X: np.ndarray, limb: tuple, others: list, features: Features,
+                     weight: float, longest: list, k: int) -> tuple:
+    """Up to k distinct placements of a limb (upper i, lower j) over its candidates,
+    with the parts ``others`` of X fixed and nothing else present: the current one
+    first, then by the best chain score
+
+        s(i) = u_i(c_i) + max_j [log psi^K(c_j | c_i) + u_j(c_j)]
+
+    (:func:`_block_unary`), skipping placements whose upper and lower centres both lie
+    within 0.1 m (at the torso's scale) of one already kept. The kept ones are then
+    scored with the lower part's pixels under the upper part counted once.
+
+    Returns
+    -------
+    states : ndarray (n, 2, 5);  scores : ndarray (n,), the conditionals of the limb's
+    edges plus w cov(limb | X_others);  grids : per part (upper, lower) its points
+    (n, Q, 2) and each point's w l x area / KAPPA where it newly covers the silhouette
+    (n, Q): what the other limb of a pair may take away
+    """
+    up, low = limb
+    u = [_block_unary(model, view, features, weight, X, others, p,
+                      np.vstack([X[p:p + 1], candidates[p]]), longest[p]) for p in limb]
+    tot = pairwise[(up, low)] + u[1][None, 1:]                      # (n_up, n_low)
+    j = np.argmax(tot, axis=1)
+    s = u[0][1:] + tot[np.arange(len(j)), j]
+    sep2 = (0.1 * X[0, 3]) ** 2
+    kept = [(-1, -1)]                                    # -1: the current state
+    centres = [np.concatenate([X[up, :2], X[low, :2]])]
+    for i in np.argsort(-s)[:20 * k]:
+        c = np.concatenate([candidates[up][i, :2], candidates[low][j[i], :2]])
+        d = np.array(centres) - c
+        if np.all(np.maximum(np.sum(d[:, :2] ** 2, 1), np.sum(d[:, 2:] ** 2, 1)) > sep2):
+            kept.append((i, j[i]))
+            centres.append(c)
+            if len(kept) == k:
+                break
+    S = np.stack([np.stack([X[up] if i < 0 else candidates[up][i],
+                            X[low] if jj < 0 else candidates[low][jj]])
+                  for i, jj in kept])                                  # (n, 2, 5)
+    mask = _paint(np.zeros(features.shape, np.uint8), X[others], others)
+    grids = []
+    for n, p in enumerate(limb):
+        pts, l, area = _inside_values(features, S[:, n], p, size_on=longest[p])
+        free = ~_covered(mask, pts)
+        if n == 1:                                     # not under the limb's upper part
+            free &= ~inside_trapezoids(pts, S[:, :1], [up])
+        grids.append((pts, weight * l * area[:, None] * free / KAPPA))
+    kin = _block_unary(model, view, features, 0.0, X, others, up, S[:, 0], longest[up])
+    kin = kin + np.diagonal(model.conditional(view, up, low).log_density(S[:, 0], S[:, 1]))
+    return S, kin + sum(g.sum(1) for _, g in grids), grids
+
+
+def _best_limb_pair(model: LimbModel, view: int, candidates: list, pairwise: dict,
+                    X: np.ndarray, pair: tuple, features: Features, weight: float,
+                    longest: list, k: int = 12) -> tuple[np.ndarray, float]:
+    """Both limbs of a pair (arms or legs) moved together: the best combination of
+    each one's :func:`_limb_hypotheses`, the second limb's pixels under the first one
+    counted once. Single-limb moves cannot undo two limbs on one limb or left and
+    right exchanged (moving either alone gains no silhouette). Returns the 4 states
+    (upper, lower of the first limb, then the second's) and their gain in J over the
+    current ones."""
+    l1, l2 = pair
+    others = [q for q in range(N_PARTS) if q not in l1 + l2]
+    S1, s1, _ = _limb_hypotheses(model, view, candidates, pairwise, X, l1, others,
+                                 features, weight, longest, k)
+    S2, s2, grids2 = _limb_hypotheses(model, view, candidates, pairwise, X, l2, others,
+                                      features, weight, longest, k)
+    total = np.empty((len(S1), len(S2)))
+    for a in range(len(S1)):
+        lost = sum((g * inside_trapezoids(pts, S1[a], l1)).sum(1) for pts, g in grids2)
+        total[a] = s1[a] + s2 - lost
+    a, b = np.unravel_index(np.argmax(total), total.shape)
+    return np.vstack([S1[a], S2[b]]), float(total[a, b] - total[0, 0])
 
 
 def refine_configuration(model: LimbModel, view: int, X0: np.ndarray, features: Features,

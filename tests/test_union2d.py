@@ -146,3 +146,53 @@ def test_block_ascent_moves_a_stacked_limb_onto_the_free_silhouette(scene):
     assert s > s0 + 5
     assert s == pytest.approx(union2d.configuration_score(model, view, got, feats, 2.0))
     np.testing.assert_allclose(got[[8, 9]], X[[8, 9]])
+
+
+def test_limb_pair_move_undoes_legs_exchanged(scene):
+    """Left and right legs exchanged: moving either leg alone onto the other's place
+    gains no silhouette, so the single-limb blocks cannot undo it; moving both together
+    (union2d._best_limb_pair) does."""
+    model, X, view = scene
+    feats = features_from_fg(silhouette(X))
+    start = X.copy()
+    start[[6, 7, 8, 9]] = X[[8, 9, 6, 7]]
+    cands = _candidates(X, np.random.default_rng(3))
+    for p in (6, 7, 8, 9):                            # the exchanged states are candidates
+        cands[p][1] = start[p]
+    pw = kinematic_pairwise(model, view, cands)
+    true = union2d.configuration_score(model, view, X, feats, 2.0)
+    single, s1 = union2d.union_block_map(model, view, cands, pw, start, feats, 2.0)
+    assert s1 < true - 5                              # the premise: single moves are stuck
+    got, s = union2d.union_block_map(model, view, cands, pw, start, feats, 2.0, pairs=True)
+    np.testing.assert_allclose(got[6:], X[6:])
+    assert s == pytest.approx(true)
+
+
+def test_torso_restart_leaves_a_wrong_person(scene):
+    """A start on a second, armless figure 110 px away: every block move alone breaks
+    the conditionals to the rest, so the ascent stays there; restarting from the
+    likeliest torso candidate (union2d.union_block_search) finds the whole person."""
+    model, X, view = scene
+    other = X.copy()
+    other[:, 0] += 110
+    fg = silhouette(X)
+    for p in (0, 1, 6, 7, 8, 9):                      # the second figure has no arms
+        cv2.fillConvexPoly(fg, np.round(part_corners(other)[p]).astype(np.int32), 1.0)
+    feats = features_from_fg(fg)
+    cands = _candidates(X, np.random.default_rng(4))
+    for p in range(10):
+        cands[p][1] = other[p]
+    pw = kinematic_pairwise(model, view, cands)
+    torso_phi = np.zeros(len(cands[0]))
+    torso_phi[0] = 1.0                                # the true torso, likeliest
+    stuck, s0 = union2d.union_block_map(model, view, cands, pw, other, feats, 2.0,
+                                        pairs=True)
+    np.testing.assert_allclose(stuck, other)          # the premise
+    got, s = union2d.union_block_search(model, view, cands, torso_phi, pw, other, feats,
+                                        2.0, pairs=True, torso_starts=1)
+    np.testing.assert_allclose(got, X)
+    assert s > s0 + 50
+    # no restart: the ascent from the start alone
+    same, s_same = union2d.union_block_search(model, view, cands, torso_phi, pw, other,
+                                              feats, 2.0, pairs=True, torso_starts=0)
+    np.testing.assert_allclose(same, other)
