@@ -21,6 +21,8 @@ frame of that render. :func:`refine_configuration` climbs J from a candidate.
 """
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import cv2
 import numpy as np
 
@@ -122,9 +124,36 @@ def _new_coverage(features: Features, C: np.ndarray, part: int, others: np.ndarr
     (states ``others`` (k, 5)) covers, / KAPPA: the change of the union likelihood
     when the part is placed at C, by a grid of points over it (sized on ``size_on``,
     as :func:`_inside_values`). Shape (m,)."""
-    pts, l, area = _inside_values(features, C, part, size_on=size_on)
     mask = _paint(np.zeros(features.shape, np.uint8), others, other_parts)
+    return _free_sum(mask, *_inside_values(features, C, part, size_on=size_on))
+
+
+def _free_sum(mask: np.ndarray, pts: np.ndarray, l: np.ndarray,
+              area: np.ndarray) -> np.ndarray:
+    """sum of l x area over the grid points (m, Q, 2) that ``mask`` leaves free, /
+    KAPPA, shape (m,)."""
     return area * np.sum(l * ~_covered(mask, pts), axis=1) / KAPPA
+
+
+class CandidateGrid(NamedTuple):
+    """The coverage grids of one part's candidates (:func:`_inside_values`), made once
+    per frame: the state they are sized on (5,) (the longest candidate in the image, so
+    that no candidate's grid is coarser than ``DENSE_PX``), their points (n, Q, 2), l
+    at them (n, Q) and the area each point stands for (n,)."""
+
+    size_on: np.ndarray
+    pts: np.ndarray
+    l: np.ndarray
+    area: np.ndarray
+
+
+def candidate_grids(features: Features, candidates: list) -> list:
+    """Per part, the :class:`CandidateGrid` of its candidates (n_i, 5)."""
+    out = []
+    for p, C in enumerate(candidates):
+        size_on = C[np.argmax(C[:, 3] * C[:, 4])]
+        out.append(CandidateGrid(size_on, *_inside_values(features, C, p, size_on=size_on)))
+    return out
 
 
 def _union_points(features: Features, X: np.ndarray) -> tuple:
@@ -155,7 +184,8 @@ UNION_BLOCKS = ((2, 3), (4, 5), (6, 7), (8, 9), (1,), (0,))
 
 def union_block_map(model: LimbModel, view: int, candidates: list, pairwise: dict,
                     X0: np.ndarray, features: Features, weight: float,
-                    sweeps: int = 3, pairs: bool = False) -> tuple[np.ndarray, float]:
+                    sweeps: int = 3, pairs: bool = False,
+                    grids: list | None = None) -> tuple[np.ndarray, float]:
     """A better configuration over discrete part candidates under the union score J,
     by block coordinate ascent.
 
@@ -182,27 +212,29 @@ def union_block_map(model: LimbModel, view: int, candidates: list, pairwise: dic
     pairwise : {(i, j): ndarray (n_i, n_j)} log psi^K between the candidates of the
         kinematic edges (:func:`stages.nbp2d.kinematic_pairwise`)
     X0 : ndarray of shape (10, 5), the starting configuration
+    grids : the candidates' :func:`candidate_grids`, if already made
 
     Returns
     -------
     X : ndarray (10, 5);  score : float (:func:`configuration_score` of X)
     """
     X = np.array(X0, float)
-    longest = grid_states(candidates)
+    grids = candidate_grids(features, candidates) if grids is None else grids
+    moves = [(block, block, _best_block) for block in UNION_BLOCKS]
+    moves += [(pair, pair[0] + pair[1], _best_limb_pair) for pair in (LIMB_PAIRS if pairs else ())]
+    changes, tried = 0, {}      # how often X has changed; that count at each move's last try
     for _ in range(sweeps):
         moved = False
-        for block in UNION_BLOCKS:
-            states, gain = _best_block(model, view, candidates, pairwise, X, block,
-                                       features, weight, longest)
+        for key, parts, best_move in moves:
+            if tried.get(key) == changes:    # X unchanged since: the same result again
+                continue
+            states, gain = best_move(model, view, candidates, pairwise, X, key, features,
+                                     weight, grids)
             if gain > 1e-6:
-                X[list(block)] = states
+                X[list(parts)] = states
+                changes += 1
                 moved = True
-        for pair in LIMB_PAIRS if pairs else ():
-            states, gain = _best_limb_pair(model, view, candidates, pairwise, X, pair,
-                                           features, weight, longest)
-            if gain > 1e-6:
-                X[list(pair[0] + pair[1])] = states
-                moved = True
+            tried[key] = changes
         if not moved:
             break
     return X, configuration_score(model, view, X, features, weight)
@@ -217,8 +249,9 @@ def union_block_search(model: LimbModel, view: int, candidates: list,
     log phi at ``candidates[0]``) lying at least 0.1 m (at their scale) from X0's and
     each other's: a wrong torso holds every limb's conditional wrong, and no block
     move alone leaves it. The configuration of the highest J is returned."""
+    grids = candidate_grids(features, candidates)
     best = union_block_map(model, view, candidates, pairwise, X0, features, weight,
-                           sweeps, pairs)
+                           sweeps, pairs, grids)
     torsos = [X0[0]]
     for i in np.argsort(-torso_log_phi):
         if len(torsos) > torso_starts:
@@ -229,26 +262,16 @@ def union_block_search(model: LimbModel, view: int, candidates: list,
             Xs = np.array(X0, float)
             Xs[0] = c
             found = union_block_map(model, view, candidates, pairwise, Xs, features,
-                                    weight, sweeps, pairs)
+                                    weight, sweeps, pairs, grids)
             if found[1] > best[1]:
                 best = found
     return best
 
 
-def grid_states(candidates: list) -> list:
-    """Per part, the state (5,) on which the coverage grid of all its candidates is
-    sized (:func:`_inside_values`): the longest in the image, so that no candidate's
-    grid is coarser than ``DENSE_PX``."""
-    return [C[np.argmax(C[:, 3] * C[:, 4])] for C in candidates]
-
-
-def _block_unary(model: LimbModel, view: int, features: Features, weight: float,
-                 X: np.ndarray, others: list, p: int, C: np.ndarray,
-                 grid_on: np.ndarray) -> np.ndarray:
-    """w cov(C | X_others) + the conditionals of part p's edges to parts in ``others``,
-    at p's states C (m, 5), shape (m,) (the unary of a block's part, see
-    :func:`union_block_map`)."""
-    u = weight * _new_coverage(features, C, p, X[others], others, grid_on)
+def _add_edge_terms(u: np.ndarray, model: LimbModel, view: int, X: np.ndarray,
+                    others: list, p: int, C: np.ndarray) -> np.ndarray:
+    """u (m,) plus the conditionals of part p's edges to the parts ``others`` of X, at
+    p's states C (m, 5)."""
     for a, b in KINEMATIC_EDGES:
         if b == p and a in others:
             u = u + model.conditional(view, a, b).log_density(X[a:a + 1], C)[0]
@@ -257,18 +280,32 @@ def _block_unary(model: LimbModel, view: int, features: Features, weight: float,
     return u
 
 
+def _block_unary(model: LimbModel, view: int, features: Features, weight: float,
+                 X: np.ndarray, others: list, p: int, candidates: np.ndarray,
+                 grid: CandidateGrid) -> np.ndarray:
+    """w cov(. | X_others) + the conditionals of part p's edges to parts in ``others``,
+    at p's current state X[p] (row 0) and at its candidates (n, 5) (grids ``grid``),
+    shape (n + 1,): the unary of a block's part (see :func:`union_block_map`)."""
+    mask = _paint(np.zeros(features.shape, np.uint8), X[others], others)
+    cov = np.concatenate([
+        _free_sum(mask, *_inside_values(features, X[p:p + 1], p, size_on=grid.size_on)),
+        _free_sum(mask, grid.pts, grid.l, grid.area)])
+    return _add_edge_terms(weight * cov, model, view, X, others, p,
+                           np.vstack([X[p:p + 1], candidates]))
+
+
 def _best_block(model: LimbModel, view: int, candidates: list, pairwise: dict,
                 X: np.ndarray, block: tuple, features: Features, weight: float,
-                longest: list) -> tuple[np.ndarray, float]:
+                grids: list) -> tuple[np.ndarray, float]:
     """The states (len(block), 5) of a block's parts (a chain, parent first) that
     maximise J with every other part of X (10, 5) held fixed (see
-    :func:`union_block_map`; ``longest``: the candidates' :func:`grid_states`), and how
+    :func:`union_block_map`; ``grids``: the candidates' :func:`candidate_grids`), and how
     much higher their J is than the block's current states'."""
     others = [q for q in range(N_PARTS) if q not in block]
     # each part's unary at its current state (row 0) and at its candidates, in one
     # evaluation (the other parts' coverage mask painted once per part)
-    u = [_block_unary(model, view, features, weight, X, others, p,
-                      np.vstack([X[p:p + 1], candidates[p]]), longest[p]) for p in block]
+    u = [_block_unary(model, view, features, weight, X, others, p, candidates[p], grids[p])
+         for p in block]
     current = sum(float(up[0]) for up in u) + sum(
         float(model.conditional(view, a, b).log_density(X[a:a + 1], X[b:b + 1])[0, 0])
         for a, b in zip(block[:-1], block[1:]))
@@ -285,7 +322,7 @@ LIMB_PAIRS = (((2, 3), (4, 5)), ((6, 7), (8, 9)))
 
 def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: dict,
                      X: np.ndarray, limb: tuple, others: list, features: Features,
-                     weight: float, longest: list, k: int) -> tuple:
+                     weight: float, grids: list, k: int) -> tuple:
     """Up to k distinct placements of a limb (upper i, lower j) over its candidates,
     with the parts ``others`` of X fixed and nothing else present: the current one
     first, then by the best chain score
@@ -299,13 +336,13 @@ def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: di
     Returns
     -------
     states : ndarray (n, 2, 5);  scores : ndarray (n,), the conditionals of the limb's
-    edges plus w cov(limb | X_others);  grids : per part (upper, lower) its points
+    edges plus w cov(limb | X_others);  free : per part (upper, lower) its points
     (n, Q, 2) and each point's w l x area / KAPPA where it newly covers the silhouette
     (n, Q): what the other limb of a pair may take away
     """
     up, low = limb
-    u = [_block_unary(model, view, features, weight, X, others, p,
-                      np.vstack([X[p:p + 1], candidates[p]]), longest[p]) for p in limb]
+    u = [_block_unary(model, view, features, weight, X, others, p, candidates[p], grids[p])
+         for p in limb]
     tot = pairwise[(up, low)] + u[1][None, 1:]                      # (n_up, n_low)
     j = np.argmax(tot, axis=1)
     s = u[0][1:] + tot[np.arange(len(j)), j]
@@ -324,21 +361,21 @@ def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: di
                             X[low] if jj < 0 else candidates[low][jj]])
                   for i, jj in kept])                                  # (n, 2, 5)
     mask = _paint(np.zeros(features.shape, np.uint8), X[others], others)
-    grids = []
+    free = []
     for n, p in enumerate(limb):
-        pts, l, area = _inside_values(features, S[:, n], p, size_on=longest[p])
-        free = ~_covered(mask, pts)
+        pts, l, area = _inside_values(features, S[:, n], p, size_on=grids[p].size_on)
+        ok = ~_covered(mask, pts)
         if n == 1:                                     # not under the limb's upper part
-            free &= ~inside_trapezoids(pts, S[:, :1], [up])
-        grids.append((pts, weight * l * area[:, None] * free / KAPPA))
-    kin = _block_unary(model, view, features, 0.0, X, others, up, S[:, 0], longest[up])
+            ok &= ~inside_trapezoids(pts, S[:, :1], [up])
+        free.append((pts, weight * l * area[:, None] * ok / KAPPA))
+    kin = _add_edge_terms(np.zeros(len(S)), model, view, X, others, up, S[:, 0])
     kin = kin + np.diagonal(model.conditional(view, up, low).log_density(S[:, 0], S[:, 1]))
-    return S, kin + sum(g.sum(1) for _, g in grids), grids
+    return S, kin + sum(g.sum(1) for _, g in free), free
 
 
 def _best_limb_pair(model: LimbModel, view: int, candidates: list, pairwise: dict,
                     X: np.ndarray, pair: tuple, features: Features, weight: float,
-                    longest: list, k: int = 12) -> tuple[np.ndarray, float]:
+                    grids: list, k: int = 12) -> tuple[np.ndarray, float]:
     """Both limbs of a pair (arms or legs) moved together: the best combination of
     each one's :func:`_limb_hypotheses`, the second limb's pixels under the first one
     counted once. Single-limb moves cannot undo two limbs on one limb or left and
@@ -348,13 +385,16 @@ def _best_limb_pair(model: LimbModel, view: int, candidates: list, pairwise: dic
     l1, l2 = pair
     others = [q for q in range(N_PARTS) if q not in l1 + l2]
     S1, s1, _ = _limb_hypotheses(model, view, candidates, pairwise, X, l1, others,
-                                 features, weight, longest, k)
-    S2, s2, grids2 = _limb_hypotheses(model, view, candidates, pairwise, X, l2, others,
-                                      features, weight, longest, k)
-    total = np.empty((len(S1), len(S2)))
-    for a in range(len(S1)):
-        lost = sum((g * inside_trapezoids(pts, S1[a], l1)).sum(1) for pts, g in grids2)
-        total[a] = s1[a] + s2 - lost
+                                 features, weight, grids, k)
+    S2, s2, free2 = _limb_hypotheses(model, view, candidates, pairwise, X, l2, others,
+                                      features, weight, grids, k)
+    lost = 0.0                 # (n1, n2): limb 2's free pixels under limb 1's placements
+    for pts, g in free2:
+        n2, Q = g.shape
+        under = inside_trapezoids(np.broadcast_to(pts.reshape(1, n2 * Q, 2),
+                                                  (len(S1), n2 * Q, 2)), S1, l1)
+        lost = lost + (g[None] * under.reshape(len(S1), n2, Q)).sum(2)
+    total = s1[:, None] + s2[None] - lost
     a, b = np.unravel_index(np.argmax(total), total.shape)
     return np.vstack([S1[a], S2[b]]), float(total[a, b] - total[0, 0])
 

@@ -110,13 +110,13 @@ def test_best_block_is_the_brute_force_optimum_of_the_block_objective(scene):
     cands = _candidates(X, rng)
     pw = kinematic_pairwise(model, view, cands)
     start = np.stack([c[1] for c in cands])           # every part on a decoy
-    longest = union2d.grid_states(cands)
+    grids = union2d.candidate_grids(feats, cands)
     block = (6, 7)
     others = [q for q in range(10) if q not in block]
     cond = lambda a, b, xa, xb: float(model.conditional(view, a, b).log_density(
         xa[None], xb[None])[0, 0])
     cov = lambda p, c: float(2.0 * union2d._new_coverage(
-        feats, c[None], p, start[others], others, longest[p])[0])
+        feats, c[None], p, start[others], others, grids[p].size_on)[0])
     best, value = None, -np.inf                       # enumerate all pairs
     for ci in cands[6]:
         for cj in cands[7]:
@@ -126,7 +126,7 @@ def test_best_block_is_the_brute_force_optimum_of_the_block_objective(scene):
     current = (cov(6, start[6]) + cov(7, start[7]) + cond(0, 6, start[0], start[6])
                + cond(6, 7, start[6], start[7]))
     got, gain = union2d._best_block(model, view, cands, pw, start, block, feats, 2.0,
-                                    longest)
+                                    grids)
     np.testing.assert_allclose(got, best)
     assert gain == pytest.approx(value - current, abs=1e-6)
 
