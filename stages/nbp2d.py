@@ -18,7 +18,8 @@ the whole-body silhouette likelihood of :mod:`stages.union2d` (every pixel count
 once, however many parts cover it): the per-part likelihoods let two parts claim the
 same limb, and the configurations PAMPAS returns are not the best ones under its own
 model. The polish first moves whole limbs among the same candidates to silhouette no
-part explains yet (:func:`stages.union2d.union_block_map`), then climbs locally; the
+part explains yet (:func:`stages.union2d.union_block_search`: single limbs, both limbs
+of a pair together, and again from other torso candidates), then climbs locally; the
 mirror interpretation is the polished configuration with left and right exchanged.
 The view sequence is chosen by Viterbi over these scores (:func:`choose_views`).
 """

@@ -221,7 +221,8 @@ def union_block_map(model: LimbModel, view: int, candidates: list, pairwise: dic
     X = np.array(X0, float)
     grids = candidate_grids(features, candidates) if grids is None else grids
     moves = [(block, block, _best_block) for block in UNION_BLOCKS]
-    moves += [(pair, pair[0] + pair[1], _best_limb_pair) for pair in (LIMB_PAIRS if pairs else ())]
+    if pairs:
+        moves += [(pair, pair[0] + pair[1], _best_limb_pair) for pair in LIMB_PAIRS]
     changes, tried = 0, {}      # how often X has changed; that count at each move's last try
     for _ in range(sweeps):
         moved = False
