@@ -23,6 +23,7 @@ from typing import Callable
 
 import numpy as np
 
+from .ascent import block_ascent
 from .body.skeleton import MARKER_INDEX, Y_DIM, forward_kinematics, mirror_pose, rest_pose, \
     theta_slice
 
@@ -97,21 +98,18 @@ def reseat_limbs(Y: np.ndarray, library: dict[str, np.ndarray],
     had, when no library entry scores higher).
 
     A limb is not tried again while no limb has changed since it was last tried (the
-    same candidates would score the same), so a converged sweep costs nothing.
+    same candidates would score the same; :func:`stages.ascent.block_ascent`), so a
+    converged sweep costs nothing.
     """
     y = np.array(Y, float)
-    tried_at = {limb: -1 for limb in library}        # step of each limb's last try
-    changed_at = 0                                   # step of the last change (or start)
-    step = 0
-    for _ in range(sweeps):
-        for limb, configs in library.items():
-            step += 1
-            if tried_at[limb] >= changed_at:
-                continue
-            tried_at[limb] = step
-            cand = np.repeat(y[None], len(configs) + 1, axis=0)
-            cand[1:, limb_columns(limb)] = configs                 # row 0: as it is
-            best = int(np.argmax(log_likelihood(cand)))
-            if best > 0:
-                y, changed_at = cand[best], step
+
+    def improve(limb: str) -> bool:
+        nonlocal y
+        cand = np.repeat(y[None], len(library[limb]) + 1, axis=0)
+        cand[1:, limb_columns(limb)] = library[limb]                # row 0: as it is
+        best = int(np.argmax(log_likelihood(cand)))
+        y = cand[best]
+        return best > 0
+
+    block_ascent(list(library), sweeps, improve)
     return y

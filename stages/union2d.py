@@ -26,6 +26,7 @@ from typing import NamedTuple
 import cv2
 import numpy as np
 
+from .ascent import block_ascent
 from .body.skeleton import N_PARTS, PART_LENGTHS, PART_RADII
 from .body.state2d import part_corners, part_corners_of
 from .features import LOG_RATIO_MIN, Features
@@ -220,24 +221,19 @@ def union_block_map(model: LimbModel, view: int, candidates: list, pairwise: dic
     """
     X = np.array(X0, float)
     grids = candidate_grids(features, candidates) if grids is None else grids
-    moves = [(block, block, _best_block) for block in UNION_BLOCKS]
-    if pairs:
-        moves += [(pair, pair[0] + pair[1], _best_limb_pair) for pair in LIMB_PAIRS]
-    changes, tried = 0, {}      # how often X has changed; that count at each move's last try
-    for _ in range(sweeps):
-        moved = False
-        for key, parts, best_move in moves:
-            if tried.get(key) == changes:    # X unchanged since: the same result again
-                continue
-            states, gain = best_move(model, view, candidates, pairwise, X, key, features,
-                                     weight, grids)
-            if gain > 1e-6:
-                X[list(parts)] = states
-                changes += 1
-                moved = True
-            tried[key] = changes
-        if not moved:
-            break
+
+    def improve(block: tuple) -> bool:
+        if block in LIMB_PAIRS:
+            best_move, parts = _best_limb_pair, block[0] + block[1]
+        else:
+            best_move, parts = _best_block, block
+        states, gain = best_move(model, view, candidates, pairwise, X, block, features,
+                                 weight, grids)
+        if gain > 1e-6:
+            X[list(parts)] = states
+        return gain > 1e-6
+
+    block_ascent(UNION_BLOCKS + (LIMB_PAIRS if pairs else ()), sweeps, improve)
     return X, configuration_score(model, view, X, features, weight)
 
 
@@ -364,7 +360,12 @@ def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: di
     mask = _paint(np.zeros(features.shape, np.uint8), X[others], others)
     free = []
     for n, p in enumerate(limb):
-        pts, l, area = _inside_values(features, S[:, n], p, size_on=grids[p].size_on)
+        # the kept candidates' grids as made once per frame, the current state's anew
+        rows = [i if n == 0 else jj for i, jj in kept][1:]
+        g = grids[p]
+        pts, l, area = (np.concatenate([c, x[rows]]) for c, x in zip(
+            _inside_values(features, X[p:p + 1], p, size_on=g.size_on),
+            (g.pts, g.l, g.area)))
         ok = ~_covered(mask, pts)
         if n == 1:                                     # not under the limb's upper part
             ok &= ~inside_trapezoids(pts, S[:, :1], [up])
