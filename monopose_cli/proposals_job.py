@@ -26,7 +26,7 @@ from stages.body.camera import Camera, load_camera
 from stages.body.skeleton import N_PARTS, PART_NAMES
 from stages.body.state2d import endpoints_from_states, part_corners_of
 from stages.errors import InputError
-from stages.features import compute_features, estimate_background
+from stages.features import compute_features, estimate_background, foreground_options
 from stages.proposals import (ColourModel, ProposalConfig, fit_colour_model,
                               proposals_from_features)
 
@@ -209,7 +209,8 @@ def run_proposals(video: Path, camera_path: Path, out_dir: Path,
     if out_dir.exists() and not out_dir.is_dir():
         raise InputError(f"--out: {out_dir} exists and is not a folder")
     cfg = {"proposals": config.to_dict(),
-           "background": "file" if background_path is not None else "estimated"}
+           "background": "file" if background_path is not None else "estimated",
+           "foreground": foreground_options()}   # a change of them re-runs every stage
     write_run_inputs(out_dir, video, camera_path, background, cfg["background"])
     colour = None
     if config.colour_weight > 0:

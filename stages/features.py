@@ -11,6 +11,7 @@ Images are BGR uint8, as OpenCV reads them. Pure numpy/OpenCV, no file I/O.
 """
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field
 from functools import cached_property
 
@@ -71,9 +72,10 @@ def _robust_sigma(x: np.ndarray, floor: float) -> float:
 
 
 def foreground_probability(frame: np.ndarray, background: np.ndarray,
-                           chroma_scale: float = 4.0, bright_scale: float = 4.0,
+                           chroma_scale: float = 2.0, bright_scale: float = 4.0,
                            shadow_ratio: float = 0.45, highlight_ratio: float = 1.15,
                            threshold: float = 3.0, softness: float = 1.0,
+                           outline_fraction: float = 0.2, outline_window: int = 7,
                            clean: int = 3) -> np.ndarray:
     """p(foreground) of every pixel by comparing a frame with the empty scene.
 
@@ -90,7 +92,14 @@ def foreground_probability(frame: np.ndarray, background: np.ndarray,
     5. Both are divided by their robust (MAD) per-frame spread, so noise and a
        slightly wrong background set their own scale; ``z = d_c/(k_c sigma_c) +
        excess/(k_b sigma_b)``.
-    6. ``p = logistic((z - threshold) / softness)``, then a small morphological
+    6. An outline pixel mixes the person's colour with the scene's (optics blur, the
+       smoothing of step 1), and its z is that fraction of the full contrast: where the
+       contrast is strong, a fixed threshold would take in the whole blurred rim. So
+       the threshold is ``max(threshold, outline_fraction * z_max)``, z_max the largest
+       z within ``outline_window`` px: strong outlines are cut near their middle, and
+       the sensitivity that clothes like the background need (a grey trouser on a grey
+       floor) does not widen the silhouette elsewhere.
+    7. ``p = logistic((z - threshold) / softness)``, then a small morphological
        opening and closing (``clean`` px) removes speckle and fills pin-holes.
 
     Parameters
@@ -102,6 +111,9 @@ def foreground_probability(frame: np.ndarray, background: np.ndarray,
         Brightness ratios tolerated as shadow / highlight.
     threshold, softness : float
         The logistic's centre and width (in units of z).
+    outline_fraction, outline_window : float, int
+        The threshold's floor relative to the local contrast, and that neighbourhood's
+        size in px (0: a fixed threshold).
     clean : int
         Structuring element size of the clean-up (0: none).
 
@@ -122,13 +134,24 @@ def foreground_probability(frame: np.ndarray, background: np.ndarray,
     sc = _robust_sigma(chroma, 0.004)
     sr = _robust_sigma(rho, 0.01)
     z = chroma / (chroma_scale * sc) + excess / max(bright_scale * sr, 0.05)
-    p = 1.0 / (1.0 + np.exp(-(z - threshold) / softness))
+    thr = threshold
+    if outline_fraction > 0 and outline_window > 1:
+        z_max = cv2.dilate(z, np.ones((outline_window, outline_window), np.uint8))
+        thr = np.maximum(threshold, outline_fraction * z_max)
+    p = 1.0 / (1.0 + np.exp(-(z - thr) / softness))
     p = p.astype(np.float32)
     if clean > 0:
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (clean, clean))
         p = cv2.morphologyEx(p, cv2.MORPH_OPEN, k)
         p = cv2.morphologyEx(p, cv2.MORPH_CLOSE, k)
     return np.clip(p, 0.0, 1.0)
+
+
+def foreground_options() -> dict:
+    """The settings :func:`foreground_probability` runs with (its defaults), for the
+    artifacts' configs: results made with other settings are not taken as current."""
+    params = inspect.signature(foreground_probability).parameters.values()
+    return {p.name: p.default for p in params if p.default is not inspect.Parameter.empty}
 
 
 # ------------------------------------------------------------------ edges

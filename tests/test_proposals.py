@@ -195,6 +195,67 @@ def test_foreground_ignores_shadow_and_gain():
     assert p[45:, 30:].mean() < 0.1
 
 
+def _floor_scene(rng: np.random.Generator, shape=(80, 120)) -> np.ndarray:
+    """A bluish-grey textured floor (BGR, float)."""
+    bg = np.empty(shape + (3,))
+    bg[:] = (104, 110, 121)
+    bg += cv2.GaussianBlur(rng.normal(0, 6, shape + (3,)), (0, 0), 2)
+    return bg.clip(0, 255)
+
+
+def _with_noise(rng: np.random.Generator, image: np.ndarray) -> np.ndarray:
+    return (image + rng.normal(0, 2, image.shape)).clip(0, 255).astype(np.uint8)
+
+
+def test_foreground_finds_clothes_like_the_background():
+    # neutral grey trousers on a bluish-grey floor: darker by 0.77 (as a shadow would
+    # be) and hardly another chromaticity, yet far above the sensor noise
+    rng = np.random.default_rng(5)
+    bg = _floor_scene(rng)
+    frame = bg.copy()
+    frame[20:60, 40:52] = 85.0
+    frame[20:60, 70:82] = (40, 160, 200)                               # a contrasting part
+    frame, bg = _with_noise(rng, frame), _with_noise(rng, bg)
+    p = foreground_probability(frame, bg)
+    assert p[22:58, 42:50].mean() > 0.8
+    assert p[22:58, 72:80].mean() > 0.9
+    assert p[:, :30].mean() < 0.1 and p[:, 95:].mean() < 0.1
+    # a fixed threshold at that sensitivity would do too, but widen strong outlines:
+    # see the next test; at the earlier, lower sensitivity the trousers were lost
+    assert foreground_probability(frame, bg, chroma_scale=4.0)[22:58, 42:50].mean() < 0.5
+
+
+def test_foreground_sensitivity_holds_for_a_close_person():
+    # a person nearer the camera (the shirt alone a fifth of the image) does not widen
+    # the noise scale that the camouflaged trousers are measured against
+    rng = np.random.default_rng(7)
+    bg = _floor_scene(rng)
+    frame = bg.copy()
+    frame[5:35, 25:95] = (40, 60, 200)                                 # 22% of the image
+    frame[35:78, 40:52] = 85.0
+    frame, bg = _with_noise(rng, frame), _with_noise(rng, bg)
+    p = foreground_probability(frame, bg)
+    assert p[8:32, 28:92].mean() > 0.95
+    assert p[38:76, 42:50].mean() > 0.8
+    assert p[45:, :30].mean() < 0.1 and p[45:, 95:].mean() < 0.1
+
+
+def test_foreground_outline_of_a_strong_edge_is_not_widened():
+    # a strongly contrasting part of 12 px, blurred by the optics: the local-contrast
+    # threshold keeps its silhouette within 2 px of the part on either side, where a
+    # fixed threshold at the same sensitivity takes in more of the blurred rim
+    rng = np.random.default_rng(6)
+    bg = _floor_scene(rng)
+    frame = bg.copy()
+    frame[20:60, 50:62] = (40, 160, 230)
+    frame = cv2.GaussianBlur(frame, (0, 0), 1.2)
+    frame, bg = _with_noise(rng, frame), _with_noise(rng, bg)
+    width = (foreground_probability(frame, bg)[25:55] > 0.5).sum(axis=1)
+    fixed = (foreground_probability(frame, bg, outline_fraction=0)[25:55] > 0.5).sum(axis=1)
+    assert np.all((width >= 12) & (width <= 16)), width
+    assert fixed.mean() > width.mean() + 1, (fixed, width)
+
+
 def test_estimate_background_removes_a_moving_object():
     bg = np.full((40, 60, 3), 120, np.uint8)
     frames = np.repeat(bg[None], 9, axis=0).copy()

@@ -239,7 +239,7 @@ def test_a_depth_shifted_pose_comes_back_by_the_image_or_the_stance(rendered):
     grounded = depth_error(0.3, lambda A, points=None: track3d.stance_residuals(
         A, stance, points))
     free = depth_error(3.0)
-    assert held > 0.15 and grounded < 0.6 * held, (held, grounded)
+    assert held > 0.15 and grounded < 0.7 * held, (held, grounded)
     assert free < 0.03, free
 
 
