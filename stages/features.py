@@ -1,7 +1,8 @@
 """Per-frame image features for the part likelihoods (paper §4.2) and the 3D tracker (§6).
 
 - :func:`foreground_probability`: background subtraction that tolerates sensor noise,
-  a slightly wrong background, global illumination changes and cast shadows;
+  a slightly wrong background, global illumination changes and cast shadows, and
+  still finds clothes that look like the scene behind them;
 - :func:`estimate_background`: the empty scene from the video itself (temporal median)
   when no ``background.png`` is given;
 - :func:`canny_edges`: the frame's edges (for the Chamfer term of §6);
@@ -99,7 +100,7 @@ def foreground_probability(frame: np.ndarray, background: np.ndarray,
        z within ``outline_window`` px: strong outlines are cut near their middle, and
        the sensitivity that clothes like the background need (a grey trouser on a grey
        floor) does not widen the silhouette elsewhere.
-    7. ``p = logistic((z - threshold) / softness)``, then a small morphological
+    7. ``p = logistic((z - that threshold) / softness)``, then a small morphological
        opening and closing (``clean`` px) removes speckle and fills pin-holes.
 
     Parameters
