@@ -277,16 +277,28 @@ def _add_edge_terms(u: np.ndarray, model: LimbModel, view: int, X: np.ndarray,
     return u
 
 
-def _block_unary(model: LimbModel, view: int, features: Features, weight: float,
-                 X: np.ndarray, others: list, p: int, candidates: np.ndarray,
-                 grid: CandidateGrid) -> np.ndarray:
+def _others_mask(features: Features, X: np.ndarray, others: list) -> np.ndarray:
+    """The pixels (H, W) that the parts ``others`` of X cover: what a block move's
+    parts cannot newly cover (painted once per move, shared by its parts)."""
+    return _paint(np.zeros(features.shape, np.uint8), X[others], others)
+
+
+def _current_grid(features: Features, X: np.ndarray, p: int, grid: CandidateGrid) -> tuple:
+    """The coverage grid (points (1, Q, 2), l (1, Q), area (1,)) of part p's current
+    state X[p], sized as its candidates' ``grid``."""
+    return _inside_values(features, X[p:p + 1], p, size_on=grid.size_on)
+
+
+def _block_unary(model: LimbModel, view: int, weight: float, X: np.ndarray,
+                 others: list, mask: np.ndarray, p: int, candidates: np.ndarray,
+                 grid: CandidateGrid, current: tuple) -> np.ndarray:
     """w cov(. | X_others) + the conditionals of part p's edges to parts in ``others``,
-    at p's current state X[p] (row 0) and at its candidates (n, 5) (grids ``grid``),
-    shape (n + 1,): the unary of a block's part (see :func:`union_block_map`)."""
-    mask = _paint(np.zeros(features.shape, np.uint8), X[others], others)
-    cov = np.concatenate([
-        _free_sum(mask, *_inside_values(features, X[p:p + 1], p, size_on=grid.size_on)),
-        _free_sum(mask, grid.pts, grid.l, grid.area)])
+    at p's current state X[p] (row 0; its grid ``current``, :func:`_current_grid`) and at
+    its candidates (n, 5) (grids ``grid``), shape (n + 1,): the unary of a block's part
+    (see :func:`union_block_map`); ``mask``: the parts ``others``' pixels
+    (:func:`_others_mask`)."""
+    cov = np.concatenate([_free_sum(mask, *current),
+                          _free_sum(mask, grid.pts, grid.l, grid.area)])
     return _add_edge_terms(weight * cov, model, view, X, others, p,
                            np.vstack([X[p:p + 1], candidates]))
 
@@ -300,9 +312,10 @@ def _best_block(model: LimbModel, view: int, candidates: list, pairwise: dict,
     much higher their J is than the block's current states'."""
     others = [q for q in range(N_PARTS) if q not in block]
     # each part's unary at its current state (row 0) and at its candidates, in one
-    # evaluation (the other parts' coverage mask painted once per part)
-    u = [_block_unary(model, view, features, weight, X, others, p, candidates[p], grids[p])
-         for p in block]
+    # evaluation (the other parts' coverage mask painted once for the block)
+    mask = _others_mask(features, X, others)
+    u = [_block_unary(model, view, weight, X, others, mask, p, candidates[p], grids[p],
+                      _current_grid(features, X, p, grids[p])) for p in block]
     current = sum(float(up[0]) for up in u) + sum(
         float(model.conditional(view, a, b).log_density(X[a:a + 1], X[b:b + 1])[0, 0])
         for a, b in zip(block[:-1], block[1:]))
@@ -318,17 +331,18 @@ LIMB_PAIRS = (((2, 3), (4, 5)), ((6, 7), (8, 9)))
 
 
 def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: dict,
-                     X: np.ndarray, limb: tuple, others: list, features: Features,
-                     weight: float, grids: list, k: int) -> tuple:
+                     X: np.ndarray, limb: tuple, others: list, mask: np.ndarray,
+                     features: Features, weight: float, grids: list, k: int) -> tuple:
     """Up to k distinct placements of a limb (upper i, lower j) over its candidates,
     with the parts ``others`` of X fixed and nothing else present: the current one
     first, then by the best chain score
 
         s(i) = u_i(c_i) + max_j [log psi^K(c_j | c_i) + u_j(c_j)]
 
-    (:func:`_block_unary`), skipping placements whose upper and lower centres both lie
-    within 0.1 m (at the torso's scale) of one already kept. The kept ones are then
-    scored with the lower part's pixels under the upper part counted once.
+    (:func:`_block_unary`; ``mask``: the parts ``others``' pixels), skipping placements
+    whose upper and lower centres both lie within 0.1 m (at the torso's scale) of one
+    already kept. The kept ones are then scored with the lower part's pixels under the
+    upper part counted once.
 
     Returns
     -------
@@ -338,8 +352,9 @@ def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: di
     (n, Q): what the other limb of a pair may take away
     """
     up, low = limb
-    u = [_block_unary(model, view, features, weight, X, others, p, candidates[p], grids[p])
-         for p in limb]
+    current = [_current_grid(features, X, p, grids[p]) for p in limb]
+    u = [_block_unary(model, view, weight, X, others, mask, p, candidates[p], grids[p], c)
+         for p, c in zip(limb, current)]
     tot = pairwise[(up, low)] + u[1][None, 1:]                      # (n_up, n_low)
     j = np.argmax(tot, axis=1)
     s = u[0][1:] + tot[np.arange(len(j)), j]
@@ -357,15 +372,13 @@ def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: di
     S = np.stack([np.stack([X[up] if i < 0 else candidates[up][i],
                             X[low] if jj < 0 else candidates[low][jj]])
                   for i, jj in kept])                                  # (n, 2, 5)
-    mask = _paint(np.zeros(features.shape, np.uint8), X[others], others)
     free = []
     for n, p in enumerate(limb):
-        # the kept candidates' grids as made once per frame, the current state's anew
+        # the current state's grid, then the kept candidates' as made once per frame
         rows = [i if n == 0 else jj for i, jj in kept][1:]
         g = grids[p]
-        pts, l, area = (np.concatenate([c, x[rows]]) for c, x in zip(
-            _inside_values(features, X[p:p + 1], p, size_on=g.size_on),
-            (g.pts, g.l, g.area)))
+        pts, l, area = (np.concatenate([c, x[rows]])
+                        for c, x in zip(current[n], (g.pts, g.l, g.area)))
         ok = ~_covered(mask, pts)
         if n == 1:                                     # not under the limb's upper part
             ok &= ~inside_trapezoids(pts, S[:, :1], [up])
@@ -386,10 +399,11 @@ def _best_limb_pair(model: LimbModel, view: int, candidates: list, pairwise: dic
     current ones."""
     l1, l2 = pair
     others = [q for q in range(N_PARTS) if q not in l1 + l2]
-    S1, s1, _ = _limb_hypotheses(model, view, candidates, pairwise, X, l1, others,
+    mask = _others_mask(features, X, others)           # the same for both limbs
+    S1, s1, _ = _limb_hypotheses(model, view, candidates, pairwise, X, l1, others, mask,
                                  features, weight, grids, k)
     S2, s2, free2 = _limb_hypotheses(model, view, candidates, pairwise, X, l2, others,
-                                      features, weight, grids, k)
+                                      mask, features, weight, grids, k)
     lost = 0.0                 # (n1, n2): limb 2's free pixels under limb 1's placements
     for pts, g in free2:
         n2, Q = g.shape
