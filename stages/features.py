@@ -77,7 +77,9 @@ def foreground_probability(frame: np.ndarray, background: np.ndarray,
                            shadow_ratio: float = 0.45, highlight_ratio: float = 1.15,
                            threshold: float = 3.0, softness: float = 1.0,
                            outline_fraction: float = 0.2, outline_window: int = 7,
-                           clean: int = 3) -> np.ndarray:
+                           clean: int = 3, support_px: int = 10,
+                           support_margin: float = 3.0,
+                           support_fraction: float = 0.05) -> np.ndarray:
     """p(foreground) of every pixel by comparing a frame with the empty scene.
 
     1. Both images are smoothed (sigma 1 px) against sensor noise.
@@ -102,6 +104,12 @@ def foreground_probability(frame: np.ndarray, background: np.ndarray,
        floor) does not widen the silhouette elsewhere.
     7. ``p = logistic((z - that threshold) / softness)``, then a small morphological
        opening and closing (``clean`` px) removes speckle and fills pin-holes.
+    8. Hysteresis (:func:`_hysteresis`): a small connected region of p > 0.5 (less
+       than ``support_fraction`` of the largest one's area) with fewer than
+       ``support_px`` pixels of strong evidence (z at least ``support_margin`` above
+       its threshold, p > 0.95) keeps only half its p. Sensor noise, compression blocks
+       and a textured scene seen slightly differently make such regions; the person's
+       region, however camouflaged in parts, is large or connected to strong evidence.
 
     Parameters
     ----------
@@ -117,6 +125,10 @@ def foreground_probability(frame: np.ndarray, background: np.ndarray,
         size in px (0: a fixed threshold).
     clean : int
         Structuring element size of the clean-up (0: none).
+    support_px, support_margin, support_fraction : int, float, float
+        The hysteresis: the strong pixels a small region needs (0: no hysteresis), how
+        far above the threshold (in units of z) a strong pixel is, and the area
+        (relative to the largest region) from which a region stands without them.
 
     Returns
     -------
@@ -145,7 +157,33 @@ def foreground_probability(frame: np.ndarray, background: np.ndarray,
         k = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (clean, clean))
         p = cv2.morphologyEx(p, cv2.MORPH_OPEN, k)
         p = cv2.morphologyEx(p, cv2.MORPH_CLOSE, k)
+    if support_px > 0:
+        p = _hysteresis(p, 1.0 / (1.0 + np.exp(-support_margin / softness)), support_px,
+                        support_fraction)
     return np.clip(p, 0.0, 1.0)
+
+
+def _hysteresis(p: np.ndarray, strong: float, min_strong: int,
+                min_fraction: float) -> np.ndarray:
+    """p (H, W) with the evidence of small, unsupported foreground halved.
+
+    A connected region of p > 0.5 smaller than ``min_fraction`` of the largest region
+    and with fewer than ``min_strong`` pixels of p > ``strong`` is what noise,
+    compression blocks and a textured scene make near the threshold; a person's
+    region, however camouflaged in parts, is connected to strong evidence somewhere
+    (hysteresis thresholding, as Canny's) or is large (a person camouflaged all over).
+    Such regions keep half their p (below 0.5: no longer foreground in any mask, and a
+    weak vote against the person in the part likelihoods' log ratio).
+    """
+    n, labels, stats, _ = cv2.connectedComponentsWithStats((p > 0.5).astype(np.uint8),
+                                                           connectivity=8)
+    if n <= 1:
+        return p
+    area = stats[:, cv2.CC_STAT_AREA]
+    n_strong = np.bincount(labels.ravel(), weights=(p > strong).ravel(), minlength=n)
+    weak = (n_strong < min_strong) & (area < min_fraction * area[1:].max())
+    weak[0] = False
+    return np.where(weak[labels], 0.5 * p, p).astype(np.float32)
 
 
 def foreground_options() -> dict:

@@ -256,6 +256,33 @@ def test_foreground_outline_of_a_strong_edge_is_not_widened():
     assert fixed.mean() > width.mean() + 1, (fixed, width)
 
 
+def test_foreground_drops_weak_regions_without_strong_support():
+    # hysteresis: small blotches a little off the background's colour (what noise,
+    # JPEG blocks and a textured scene make) are not foreground unless connected to
+    # strong evidence; camouflaged trousers below a contrasting shirt are, and so are
+    # a small region of strong contrast and a larger camouflaged one on their own
+    rng = np.random.default_rng(8)
+    bg = _floor_scene(rng)
+    frame = bg.copy()
+    frame[10:30, 60:72] = (40, 160, 200)                               # the shirt
+    frame[30:70, 60:72] = 85.0                                         # grey trousers
+    for k, v in enumerate((1.1, 1.12, 1.13, 1.15)):                    # weak blotches
+        frame[10 + 18 * k:15 + 18 * k, 15:20] *= (v, 1.0, 1.0)
+    frame[50:56, 95:101] = (40, 160, 200)                              # a strong blob
+    frame[5:25, 95:103] = 85.0                                         # camouflaged
+    frame, bg = _with_noise(rng, frame), _with_noise(rng, bg)
+    blotches = [(slice(11 + 18 * k, 14 + 18 * k), slice(16, 19)) for k in range(4)]
+    p = foreground_probability(frame, bg)
+    assert max(p[b].mean() for b in blotches) < 0.5
+    assert p[32:68, 62:70].mean() > 0.8
+    assert p[51:55, 96:100].mean() > 0.9
+    assert p[7:23, 97:101].mean() > 0.7
+    # without the hysteresis every blotch is foreground
+    p0 = foreground_probability(frame, bg, support_px=0)
+    assert min(p0[b].mean() for b in blotches) > 0.5
+    np.testing.assert_allclose(p0[32:68, 62:70], p[32:68, 62:70])
+
+
 def test_estimate_background_removes_a_moving_object():
     bg = np.full((40, 60, 3), 120, np.uint8)
     frames = np.repeat(bg[None], 9, axis=0).copy()
