@@ -76,11 +76,15 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
     model, model_cfg = artifacts.load_limb_model(model_path)
     k, n = 2 * config.views, config.n_particles     # each view and its mirror
     cfg = {"nbp2d": dataclasses.asdict(config), "model_action": model_cfg.get("action")}
+    # the per-frame work does not read the view sequence's heading prior: changing it
+    # redoes only the sequence
+    frames_cfg = {**cfg, "nbp2d": {k: v for k, v in cfg["nbp2d"].items()
+                                   if not k.startswith("heading_")}}
     inputs = prop_hash + artifacts.file_hash(model_path)
     task = Nbp2dTask(video, background, camera, model, config, states, scores)
     out = run_dir / OUT_NAME
     if not force and up_to_date(out, "nbp2d", cfg, inputs, info.n_frames) and \
-            up_to_date(run_dir / FRAMES_NAME, "nbp2d-views", cfg, inputs, info.n_frames):
+            up_to_date(run_dir / FRAMES_NAME, "nbp2d-views", frames_cfg, inputs, info.n_frames):
         with h5py.File(out, "r") as f:
             chosen = {"states": f["beliefs/states"][()], "weights": f["beliefs/weights"][()],
                       "map": f["map/X"][()]}
@@ -88,7 +92,7 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         return {"out": str(out), "frames": info.n_frames, "figures": written, "cached": True}
     # chunks of 2 frames: the per-frame work is uneven, so small chunks balance the workers
     frames_path = run_per_frame(
-        run_dir / FRAMES_NAME, "nbp2d-views", cfg, inputs, info.n_frames, task,
+        run_dir / FRAMES_NAME, "nbp2d-views", frames_cfg, inputs, info.n_frames, task,
         {"views": ((k,), np.int16), "scores": ((k,), np.float64),
          "states": ((k, N_PARTS, n, 5), np.float32), "weights": ((k, N_PARTS, n), np.float32),
          "map": ((k, N_PARTS, 5), np.float32), "posterior": ((nbp2d.N_VIEWS,), np.float32),
@@ -97,8 +101,14 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         jobs=jobs, chunk=2, progress=progress, force=force)
     with h5py.File(frames_path, "r") as f:
         views, vscores = f["views"][()].astype(int), f["scores"][()]
-        path = nbp2d.choose_views(views, vscores, config.view_switch_cost,
-                                  f["map"][()].astype(float), config.motion_px)
+        maps = f["map"][()].astype(float)
+        # the facing-follows-motion prior: the feet's ground track, from the best
+        # candidate's ankles (their midpoint, the same for a pose and its mirror)
+        ground = nbp2d.ground_points(markers2d_from_states(maps[:, 0]), camera)
+        heading = nbp2d.heading_log_prior(views, ground, camera.centre, info.fps,
+                                          config.heading_speed, config.heading_sigma)
+        path = nbp2d.choose_views(views, vscores + heading, config.view_switch_cost, maps,
+                                  config.motion_px)
         T = len(path)
         pick = lambda name: f[name][()][np.arange(T), path]
         chosen = {"states": pick("states"), "weights": pick("weights"), "map": pick("map")}

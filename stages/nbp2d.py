@@ -28,10 +28,11 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d, median_filter
 from scipy.special import logsumexp
 
 from . import nbp, union2d
-from .body.skeleton import N_PARTS, PART_MIRROR
+from .body.skeleton import MARKER_INDEX, N_PARTS, PART_MIRROR
 from .body.state2d import markers2d_from_states
 from .limbs2d import KINEMATIC_EDGES, N_VIEWS, LimbModel, mirror_view, wrap_angle
 from .proposals import part_log_likelihood
@@ -67,6 +68,9 @@ class Nbp2dConfig:
                                    # proposals (else each belief's best particle)
     joint_samples: int = 9         # whole 2D poses drawn per candidate from that tree
                                    # distribution (predict-moe's 2D inputs; 0: none)
+    heading_speed: float = 0.9     # the view sequence's facing-follows-motion prior
+    heading_sigma: float = 0.5     # (heading_log_prior): forward speed and spread (m/s)
+                                   # of a walker's feet on the ground (0 speed: off)
     seed: int = 0
 
 
@@ -383,3 +387,91 @@ def choose_views(views: np.ndarray, scores: np.ndarray, switch_cost: float,
         move = np.sum((c[:-1, :, None] - c[1:, None, :]) ** 2, axis=(-1, -2))
         trans = trans + move / (2 * motion_px ** 2)
     return nbp.viterbi(scores, -trans)
+
+
+# ------------------------------------------------------------------ heading
+def ground_points(markers2d: np.ndarray, camera, height_m: float = 0.1) -> np.ndarray:
+    """Where the ankles' midpoint stands: the ray through its pixel met with the
+    horizontal plane y = ``height_m`` (world +Y up), per frame.
+
+    The midpoint of the two ankles does not depend on which is labelled left.
+
+    Parameters
+    ----------
+    markers2d : ndarray of shape (T, 15, 2)
+    camera : stages.body.camera.Camera
+
+    Returns
+    -------
+    ndarray of shape (T, 2): world (x, z) in metres; NaN where the ray misses the plane
+    (pointing above the horizon).
+    """
+    mid = 0.5 * (markers2d[:, MARKER_INDEX["left_ankle"]] +
+                 markers2d[:, MARKER_INDEX["right_ankle"]])
+    xn = camera.normalised(mid)                                        # (T, 2)
+    rays = np.concatenate([xn, np.ones((len(xn), 1))], axis=1) @ camera.R   # R^T d
+    C = camera.centre
+    with np.errstate(divide="ignore", invalid="ignore"):
+        s = (height_m - C[1]) / rays[:, 1]
+    hit = np.isfinite(s) & (s > 0)
+    out = np.full((len(mid), 2), np.nan)
+    out[hit] = C[[0, 2]] + s[hit, None] * rays[hit][:, [0, 2]]
+    return out
+
+
+def heading_log_prior(views: np.ndarray, ground: np.ndarray, camera_centre: np.ndarray,
+                      fps: float, speed: float, sigma: float, depth_noise: float = 0.3,
+                      smooth_s: float = 0.2, max_speed: float = 3.0) -> np.ndarray:
+    """log p(v_t | V) of the candidates' views from the way the person moves.
+
+    A walker moves the way it faces: the feet's velocity on the ground is
+    v = s f + e, e ~ N(0, Sigma), f the unit facing direction, so
+
+        log p(v | f) = s f^T Sigma^-1 v + (terms free of f),
+        Sigma = sigma^2 I + depth_noise^2 r r^T,
+
+    r the horizontal line of sight: a ground point found from 2D ankles is far less
+    certain along it (its depth) than across. A view V
+    (:func:`stages.limbs2d.view_indices`) is a facing azimuth relative to the direction
+    person -> camera, psi = alpha + V 45°; V and its mirror 180° - V face opposite ways
+    along the line of sight, and walking toward or away from the camera tells them
+    apart (side views are their own mirror: no difference). The ground track is
+    median-filtered (a frame's wrong ankles), smoothed over ``smooth_s`` seconds and
+    differenced; speeds above ``max_speed`` are cut to it.
+
+    Parameters
+    ----------
+    views : ndarray of shape (T, k), int      the candidates' views
+    ground : ndarray of shape (T, 2)          :func:`ground_points` (NaN: unknown)
+    camera_centre : ndarray of shape (3,)
+    fps : float                               the video's frame rate
+
+    Returns
+    -------
+    ndarray of shape (T, k); zeros where the ground track is unknown, or everywhere
+    with ``speed`` 0, an unknown frame rate or fewer than 3 known frames.
+    """
+    out = np.zeros(views.shape)
+    ok = np.all(np.isfinite(ground), axis=1)
+    if speed <= 0 or fps <= 0 or ok.sum() < 3:
+        return out
+    t = np.arange(len(ground))
+    g = np.stack([np.interp(t, t[ok], ground[ok, c]) for c in range(2)], axis=1)
+    width = max(3, int(round(0.3 * fps)) | 1)                          # odd, ~0.3 s
+    g = median_filter(g, size=(width, 1), mode="nearest")
+    g = gaussian_filter1d(g, max(smooth_s * fps, 0.5), axis=0, mode="nearest")
+    v = np.gradient(g, axis=0) * fps                                   # (T, 2) m/s
+    v *= np.minimum(1.0, max_speed / np.maximum(np.linalg.norm(v, axis=1), 1e-9))[:, None]
+    c = camera_centre[[0, 2]] - g
+    r = c / np.maximum(np.linalg.norm(c, axis=1, keepdims=True), 1e-9)  # to the camera
+    across = np.stack([-r[:, 1], r[:, 0]], axis=1)
+    alpha = np.arctan2(-c[:, 1], c[:, 0])                              # (T,)
+    psi = alpha[:, None] + views * (2 * np.pi / N_VIEWS)               # (T, k)
+    fx, fz = np.cos(psi), -np.sin(psi)                                 # f = (x, z)
+    f_al = fx * r[:, :1] + fz * r[:, 1:]
+    f_ac = fx * across[:, :1] + fz * across[:, 1:]
+    v_al = np.sum(v * r, axis=1, keepdims=True)
+    v_ac = np.sum(v * across, axis=1, keepdims=True)
+    ll = speed * (f_al * v_al / (sigma ** 2 + depth_noise ** 2) + f_ac * v_ac / sigma ** 2)
+    out[ok] = ll[ok]
+    return out

@@ -11,7 +11,7 @@ from conftest import render_clip
 from monopose_cli.app import app
 from stages.features import features_from_fg
 from stages.limbs2d import DIRECTED_EDGES, KINEMATIC_EDGES, LimbModel
-from stages.nbp2d import _likelihood, choose_views, joint_map
+from stages.nbp2d import _likelihood, choose_views, ground_points, heading_log_prior, joint_map
 from stages.proposals import part_log_likelihood
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
@@ -34,6 +34,76 @@ def test_choose_views_is_the_brute_force_optimum():
     best = max(itertools.product(range(k), repeat=T), key=total)
     got = choose_views(views, scores, cost)
     assert total(tuple(got)) == pytest.approx(total(best))
+
+
+def _walk(direction_deg: float, n: int = 31, fps: float = 30.0, speed: float = 1.0):
+    """Ground points (n, 2) of a straight walk at ``speed`` m/s, heading
+    ``direction_deg`` about world +Y from +x, through (0, 0)."""
+    a = np.radians(direction_deg)
+    s = speed * (np.arange(n) - n // 2) / fps
+    return np.stack([s * np.cos(a), -s * np.sin(a)], axis=1)
+
+
+def test_ground_points_meet_the_floor_under_the_ankles():
+    from stages.body.camera import orbit_camera
+    from stages.body.skeleton import MARKER_INDEX
+    cam = orbit_camera(np.array([0.0, 1.0, 0.0]), 30.0, 15.0, 6.0)
+    mid = np.array([[0.3, -0.2], [-0.5, 0.4], [0.0, 0.0]])             # world (x, z)
+    m2d = np.zeros((3, 15, 2))
+    for name, dx in (("left_ankle", 0.12), ("right_ankle", -0.12)):   # either side
+        pts = np.stack([mid[:, 0] + dx, np.full(3, 0.1), mid[:, 1]], axis=1)
+        m2d[:, MARKER_INDEX[name]] = cam.project(pts)
+    # (the image midpoint of ankles 24 cm apart is that of their 3D midpoint up to the
+    # perspective, millimetres)
+    np.testing.assert_allclose(ground_points(m2d, cam), mid, atol=5e-3)
+    m2d[:, MARKER_INDEX["left_ankle"]] = m2d[:, MARKER_INDEX["right_ankle"]]
+    exact = mid + [[-0.12, 0.0]]                                       # both on one point
+    np.testing.assert_allclose(ground_points(m2d, cam), exact, atol=1e-9)
+    m2d[1] = [[320.0, -4000.0]] * 15                                   # above the horizon
+    assert np.isnan(ground_points(m2d, cam)[1]).all()
+
+
+def test_heading_prior_prefers_the_view_that_faces_the_motion():
+    # a pose facing the way it walks, seen from an orbit camera: its view (as render
+    # and train-limbs count views) gets the highest prior of the eight, and more than
+    # its mirror 180° - V, for walks toward, away from and across the camera
+    from stages.body import quaternion as quat
+    from stages.body.camera import orbit_camera
+    from stages.body.skeleton import Y_DIM
+    from stages.limbs2d import mirror_view, view_indices
+    cam = orbit_camera(np.array([0.0, 1.0, 0.0]), 30.0, 10.0, 6.0)
+    all_views = np.tile(np.arange(8), (31, 1))
+    for direction in (30.0, 210.0, 75.0, 165.0, 300.0):
+        Y = np.zeros((1, Y_DIM))
+        Y[0, 3:7] = quat.from_rotvec(np.array([0.0, np.radians(direction), 0.0]))
+        Y[0, 7::4] = 1.0
+        v_true = int(view_indices(Y, cam.centre[None])[0])
+        prior = heading_log_prior(all_views, _walk(direction), cam.centre, 30.0, 0.9, 0.5)
+        mid = prior[15]
+        assert np.argmax(mid) == v_true, (direction, v_true, mid)
+        if mirror_view(v_true) != v_true:
+            assert mid[v_true] > mid[mirror_view(v_true)] + 1.0
+    # hand-worked: straight at the camera at 1 m/s, the view facing it (V = 0) has
+    # log p = s / (sigma^2 + depth_noise^2), the opposite one minus that
+    prior = heading_log_prior(np.tile(np.arange(8), (61, 1)), _walk(30.0, n=61), cam.centre,
+                              30.0, 0.9, 0.5, 0.3)
+    assert prior[30, 0] == pytest.approx(0.9 / 0.34, rel=0.02)
+    assert prior[30, 4] == pytest.approx(-0.9 / 0.34, rel=0.02)
+
+
+def test_heading_prior_ignores_a_wrong_frame_and_can_be_off():
+    from stages.body.camera import orbit_camera
+    cam = orbit_camera(np.array([0.0, 1.0, 0.0]), 30.0, 10.0, 6.0)
+    views = np.tile(np.arange(8), (31, 1))
+    g = _walk(30.0)
+    clean = heading_log_prior(views, g, cam.centre, 30.0, 0.9, 0.5)
+    g[15] += (3.0, -3.0)                                               # one wrong frame
+    wrong = heading_log_prior(views, g, cam.centre, 30.0, 0.9, 0.5)
+    assert np.all(np.argmax(wrong, axis=1) == np.argmax(clean, axis=1))
+    g[20] = np.nan                                                     # unknown
+    assert np.all(heading_log_prior(views, g, cam.centre, 30.0, 0.9, 0.5)[20] == 0)
+    assert not heading_log_prior(views, g, cam.centre, 30.0, 0.0, 0.5).any()
+    assert not heading_log_prior(views, g, cam.centre, 0.0, 0.9, 0.5).any()
 
 
 def test_joint_map_is_the_brute_force_optimum():
