@@ -180,10 +180,17 @@ def _hysteresis(p: np.ndarray, strong: float, min_strong: int,
     if n <= 1:
         return p
     area = stats[:, cv2.CC_STAT_AREA]
-    n_strong = np.bincount(labels.ravel(), weights=(p > strong).ravel(), minlength=n)
-    weak = (n_strong < min_strong) & (area < min_fraction * area[1:].max())
-    weak[0] = False
-    return np.where(weak[labels], 0.5 * p, p).astype(np.float32)
+    small = area < min_fraction * area[1:].max()
+    small[0] = False
+    if not small.any():
+        return p
+    n_strong = np.bincount(labels[p > strong], minlength=n)          # strong pixels only
+    weak = small & (n_strong < min_strong)
+    if not weak.any():
+        return p
+    out = p.copy()
+    out[weak[labels]] *= 0.5
+    return out
 
 
 def foreground_options() -> dict:
