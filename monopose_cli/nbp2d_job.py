@@ -78,8 +78,8 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
     cfg = {"nbp2d": dataclasses.asdict(config), "model_action": model_cfg.get("action")}
     # the per-frame work does not read the view sequence's heading prior: changing it
     # redoes only the sequence
-    frames_cfg = {**cfg, "nbp2d": {k: v for k, v in cfg["nbp2d"].items()
-                                   if not k.startswith("heading_")}}
+    frames_cfg = {**cfg, "nbp2d": {key: value for key, value in cfg["nbp2d"].items()
+                                   if not key.startswith("heading_")}}
     inputs = prop_hash + artifacts.file_hash(model_path)
     task = Nbp2dTask(video, background, camera, model, config, states, scores)
     out = run_dir / OUT_NAME
@@ -105,6 +105,7 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         # the facing-follows-motion prior: the feet's ground track, from the best
         # candidate's ankles (their midpoint, the same for a pose and its mirror)
         ground = nbp2d.ground_points(markers2d_from_states(maps[:, 0]), camera)
+        ground[~person_mask(run_dir / "proposals.h5")] = np.nan    # no person: unknown
         heading = nbp2d.heading_log_prior(views, ground, camera.centre, info.fps,
                                           config.heading_speed, config.heading_sigma)
         path = nbp2d.choose_views(views, vscores + heading, config.view_switch_cost, maps,
