@@ -193,3 +193,18 @@ def test_nbp2d_run_through_the_cli(tmp_path):
     assert err < 80, err
     assert (run / "figures" / "nbp2d_00001.png").stat().st_size > 10000
     assert "2D error of map/markers2d" in r.output
+    # other heading-prior settings redo the view sequence (nbp2d.h5) but not the
+    # per-frame work (nbp2d_views.h5 is not rewritten)
+    views_file = run / "nbp2d_views.h5"
+    before = views_file.stat().st_mtime_ns
+    cfg = tmp_path / "noheading.toml"
+    cfg.write_text((ROOT / "configs" / "walking.toml").read_text()
+                   + "\n[nbp2d]\nheading_speed = 0.0\n")
+    r = runner.invoke(app, ["nbp2d", str(run), "--model", str(tmp_path / "body2d.h5"),
+                            "--config", str(cfg), "--particles", "20", "--iterations", "2",
+                            "--views", "1", "--jobs", "1", "--quiet"])
+    assert r.exit_code == 0, r.output
+    assert views_file.stat().st_mtime_ns == before
+    with h5py.File(run / "nbp2d.h5") as f:
+        assert '"heading_speed": 0.0' in f.attrs["config"]
+        assert f["map/markers2d"].shape == (T, 15, 2)
