@@ -76,10 +76,8 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
     model, model_cfg = artifacts.load_limb_model(model_path)
     k, n = 2 * config.views, config.n_particles     # each view and its mirror
     cfg = {"nbp2d": dataclasses.asdict(config), "model_action": model_cfg.get("action")}
-    # the per-frame work does not read the view sequence's heading prior: changing it
-    # redoes only the sequence
-    frames_cfg = {**cfg, "nbp2d": {key: value for key, value in cfg["nbp2d"].items()
-                                   if not key.startswith("heading_")}}
+    # the per-frame results stay valid when only the view sequence's settings change
+    frames_cfg = {**cfg, "nbp2d": config.per_frame_settings()}
     inputs = prop_hash + artifacts.file_hash(model_path)
     task = Nbp2dTask(video, background, camera, model, config, states, scores)
     out = run_dir / OUT_NAME
@@ -99,13 +97,14 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
          **({"joint": ((k, config.joint_samples, N_PARTS, 5), np.float32)}
             if config.joint_samples else {})},
         jobs=jobs, chunk=2, progress=progress, force=force)
+    person = person_mask(run_dir / "proposals.h5")
     with h5py.File(frames_path, "r") as f:
         views, vscores = f["views"][()].astype(int), f["scores"][()]
         maps = f["map"][()].astype(float)
         # the facing-follows-motion prior: the feet's ground track, from the best
         # candidate's ankles (their midpoint, the same for a pose and its mirror)
         ground = nbp2d.ground_points(markers2d_from_states(maps[:, 0]), camera)
-        ground[~person_mask(run_dir / "proposals.h5")] = np.nan    # no person: unknown
+        ground[~person] = np.nan                                  # no person: unknown
         heading = nbp2d.heading_log_prior(views, ground, camera.centre, info.fps,
                                           config.heading_speed, config.heading_sigma)
         path = nbp2d.choose_views(views, vscores + heading, config.view_switch_cost, maps,
@@ -117,7 +116,6 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
             chosen["joint"] = pick("joint")
         posterior = f["posterior"][()]
     X = chosen["map"].astype(float)
-    person = person_mask(run_dir / "proposals.h5")
     markers = markers2d_from_states(X)
     with artifacts.atomic_h5(out) as f:
         artifacts.stamp(f, "nbp2d", cfg, inputs)

@@ -25,7 +25,8 @@ The view sequence is chosen by Viterbi over these scores (:func:`choose_views`).
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
+from typing import ClassVar
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, median_filter
@@ -72,6 +73,16 @@ class Nbp2dConfig:
     heading_sigma: float = 0.5     # (heading_log_prior): forward speed and spread (m/s)
                                    # of a walker's feet on the ground (0 speed: off)
     seed: int = 0
+
+    #: The settings that only the choice of the view sequence reads (choose_views and
+    #: its heading prior), not the per-frame inference (infer_frame).
+    SEQUENCE_SETTINGS: ClassVar[tuple] = ("view_switch_cost", "motion_px", "heading_speed",
+                                          "heading_sigma")
+
+    def per_frame_settings(self) -> dict:
+        """The settings :func:`infer_frame` reads: the key of per-frame results, which
+        other sequence settings leave valid."""
+        return {k: v for k, v in asdict(self).items() if k not in self.SEQUENCE_SETTINGS}
 
 
 @dataclass
@@ -425,13 +436,16 @@ def heading_log_prior(views: np.ndarray, ground: np.ndarray, camera_centre: np.n
     """log p(v_t | V) of the candidates' views from the way the person moves.
 
     A walker moves the way it faces: the feet's velocity on the ground is
-    v = s f + e, e ~ N(0, Sigma), f the unit facing direction, so
+    v = s f + e, e ~ N(0, Sigma), f the unit facing direction, with
 
-        log p(v | f) = s f^T Sigma^-1 v + (terms free of f),
         Sigma = sigma^2 I + depth_noise^2 r r^T,
 
     r the horizontal line of sight: a ground point found from 2D ankles is far less
-    certain along it (its depth) than across. A view V
+    certain along it (its depth) than across. The prior is the part of log N(v; s f,
+    Sigma) that grows with v, s f^T Sigma^-1 v, as in
+    :meth:`stages.track3d.Heading.log_prior` but without its term
+    -s^2 f^T Sigma^-1 f / 2, which does not depend on the motion (it would favour the
+    views facing across the line of sight, still or not). A view V
     (:func:`stages.limbs2d.view_indices`) is a facing azimuth relative to the direction
     person -> camera, psi = alpha + V 45°; V and its mirror 180° - V face opposite ways
     along the line of sight, and walking toward or away from the camera tells them
