@@ -192,7 +192,8 @@ def nbp2d_cmd(run: Path = typer.Argument(..., help="A run folder with proposals.
                    n_iter=iterations, views=views).nbp2d
     with use_backend(backend, scheduler):
         r = run_nbp2d(run, model, cfg, jobs, force, not quiet, list(frames))
-    typer.echo(f"wrote {r['out']} ({r['frames']} frames)")
+    typer.echo(f"{r['out']} is up to date ({r['frames']} frames)" if r["cached"] else
+               f"wrote {r['out']} ({r['frames']} frames)")
     for p in r["figures"]:
         typer.echo(f"figure: {p}")
     if truth is not None:

@@ -194,6 +194,8 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.nbp2d.screen in ("tree", "pampas"), "nbp2d.screen", "must be 'tree' or 'pampas'"),
         (cfg.nbp2d.union_block_sweeps >= 0, "nbp2d.union_block_sweeps", "must be >= 0"),
         (cfg.nbp2d.torso_starts >= 0, "nbp2d.torso_starts", "must be >= 0"),
+        (cfg.nbp2d.colour_weight >= 0, "nbp2d.colour_weight", "must be >= 0"),
+        (cfg.nbp2d.colour_frames >= 1, "nbp2d.colour_frames", "must be >= 1"),
         (cfg.predict.poses_2d >= 1, "predict.poses_2d", "must be >= 1"),
         (cfg.predict.train_noise_px >= 0, "predict.train_noise_px", "must be >= 0"),
         (cfg.views.noise_px >= 0, "views.noise_px", "must be >= 0"),

@@ -1,5 +1,11 @@
 """``monopose nbp2d RUN/``: PAMPAS per frame (resumable, parallel), then the view
-sequence by Viterbi, into ``RUN/nbp2d.h5``."""
+sequence by Viterbi, into ``RUN/nbp2d.h5``.
+
+With ``nbp2d.colour_weight`` > 0 the 2D stage runs twice (§4.2's colour, learned from
+the video itself): a silhouette-only first pass on ``nbp2d.colour_frames`` frames
+gives each part's colour (``RUN/nbp2d_colour.h5``); the second pass proposes every
+frame again with that colour term in the part likelihood and runs PAMPAS with it.
+"""
 from __future__ import annotations
 
 import dataclasses
@@ -19,13 +25,15 @@ from stages.body.state2d import endpoints_from_states, markers2d_from_states
 from stages.errors import InputError
 from stages.features import compute_features
 from stages.limbs2d import LimbModel
+from stages.proposals import ColourModel, ProposalConfig, fit_colour_model, proposals_from_features
 
 from . import artifacts
 from .proposals_job import check_frame_count, format_frames, person_mask, read_frames, read_run_inputs
-from .runner import frame_rng, run_per_frame, up_to_date
+from .runner import frame_rng, map_tasks, run_per_frame, up_to_date
 
 FRAMES_NAME = "nbp2d_views.h5"
 OUT_NAME = "nbp2d.h5"
+COLOUR_NAME = "nbp2d_colour.h5"
 
 
 @dataclass
@@ -39,22 +47,97 @@ class Nbp2dTask:
     config: nbp2d.Nbp2dConfig
     states: np.ndarray          # (T, 10, K, 5) proposals
     scores: np.ndarray          # (T, 10, K)
+    colour: ColourModel | None = None          # the second pass's colour model
+    proposal_config: ProposalConfig | None = None   # how proposals.h5 was made
 
     def __call__(self, frames: list[int]) -> dict[str, np.ndarray]:
         names = ("views", "scores", "states", "weights", "map", "posterior") + \
-            (("joint",) if self.config.joint_samples else ())
+            (("joint",) if self.config.joint_samples else ()) + \
+            (("proposals",) if self.colour is not None else ())
         out = {k: [] for k in names}
         for t, img in zip(frames, read_frames(self.video, frames)):
             feats = compute_features(img, self.background)
-            r = nbp2d.infer_frame(feats, self.states[t].astype(float),
-                                  self.scores[t].astype(float), self.model, self.config,
-                                  frame_rng(self.config.seed, t))
+            states, scores = self.states[t].astype(float), self.scores[t].astype(float)
+            if self.colour is not None:   # the second pass: proposals with colour too
+                states, scores = proposals_from_features(feats, self.camera,
+                                                         self.proposal_config, self.colour)
+            r = nbp2d.infer_frame(feats, states, scores, self.model, self.config,
+                                  frame_rng(self.config.seed, t), colour_model=self.colour)
             for k, v in (("views", r.views), ("scores", r.scores), ("states", r.states),
                          ("weights", r.weights), ("map", r.map_states),
-                         ("posterior", r.view_posterior), ("joint", r.joint)):
+                         ("posterior", r.view_posterior), ("joint", r.joint),
+                         ("proposals", states)):
                 if k in out:
                     out[k].append(v)
         return {k: np.stack(v) for k, v in out.items()}
+
+
+@dataclass
+class FirstPassTask:
+    """The silhouette-only first pass on a few frames (runs in a worker): each frame's
+    most likely configuration (10, 5)."""
+
+    task: Nbp2dTask
+
+    def __call__(self, t: int) -> np.ndarray:
+        first = dataclasses.replace(self.task, colour=None)
+        return first([t])["map"][0, 0]
+
+
+def colour_frames(person: np.ndarray, n: int) -> list[int]:
+    """Up to ``n`` frames with a person (``person`` (T,) bool), spread evenly over them."""
+    frames = np.flatnonzero(person)
+    if len(frames) == 0:
+        return []
+    idx = np.unique(np.linspace(0, len(frames) - 1, min(n, len(frames))).round().astype(int))
+    return frames[idx].tolist()
+
+
+def learn_colour(run_dir: Path, task: Nbp2dTask, person: np.ndarray, inputs: str,
+                 jobs: int, progress: bool) -> ColourModel | None:
+    """The per-part colour model of §4.2, learned from the video itself: a silhouette-only
+    first pass of the 2D stage on ``colour_frames`` frames, then a Lab Gaussian per part
+    from the foreground pixels under that pass's most likely configurations
+    (:func:`stages.proposals.fit_colour_model`; a part seen on too few pixels keeps the
+    whole person's Gaussian). Cached in ``RUN/nbp2d_colour.h5`` (atomic; the first
+    pass is deterministic, so a rerun after a kill learns the same model). None when no
+    frame shows a person."""
+    cfg = task.config
+    key = {"colour_weight": cfg.colour_weight, "colour_frames": cfg.colour_frames,
+           "first_pass": cfg.per_frame_settings() | {"colour_weight": 0.0}}
+    path = Path(run_dir) / COLOUR_NAME
+    if up_to_date(path, "nbp2d-colour", key, inputs):
+        with h5py.File(path, "r") as f:
+            if not f["means"].shape[0]:
+                return None
+            return ColourModel(f["means"][()], f["covs"][()], f["fg_mean"][()],
+                               f["fg_cov"][()], float(f.attrs["weight"]))
+    frames = colour_frames(person, cfg.colour_frames)
+    maps = list(map_tasks(FirstPassTask(task), [(t,) for t in frames], jobs, progress,
+                          "nbp2d: colour pass", None))
+    model = None
+    if frames:
+        feats = [compute_features(img, task.background)
+                 for img in read_frames(task.video, frames)]
+        model = fit_colour_model([f.lab for f in feats], [f.fg for f in feats],
+                                 [X[:, None] for X in maps], weight=cfg.colour_weight)
+    with artifacts.atomic_h5(path) as f:
+        artifacts.stamp(f, "nbp2d-colour", key, inputs)
+        for name in ("means", "covs", "fg_mean", "fg_cov"):
+            f.create_dataset(name, data=getattr(model, name) if model else np.zeros((0,)))
+        f.attrs["weight"] = cfg.colour_weight
+        f.create_dataset("frames", data=np.array(frames, int))
+        f.create_dataset("first_pass_map", data=np.array(maps, np.float32).reshape(-1, N_PARTS, 5))
+        f.create_dataset("done", data=np.ones(len(person), bool))   # one model, every frame
+    return model
+
+
+def read_proposal_config(path: Path) -> ProposalConfig:
+    """The ProposalConfig recorded in proposals.h5 (the second pass proposes alike)."""
+    with h5py.File(path, "r") as f:
+        d = json.loads(f.attrs["config"])["proposals"]
+    d["foreshortening"] = tuple(d["foreshortening"])
+    return ProposalConfig(**d)
 
 
 def read_proposals(run_dir: Path) -> tuple[np.ndarray, np.ndarray, str]:
@@ -86,8 +169,17 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         with h5py.File(out, "r") as f:
             chosen = {"states": f["beliefs/states"][()], "weights": f["beliefs/weights"][()],
                       "map": f["map/X"][()]}
+            if "proposals/states" in f:     # the second pass's own proposals (colour)
+                states = f["proposals/states"][()]
         written = [str(p) for p in write_figures(run_dir, video, states, chosen, figures or [])]
         return {"out": str(out), "frames": info.n_frames, "figures": written, "cached": True}
+    person = person_mask(run_dir / "proposals.h5")
+    colour = None
+    if config.colour_weight > 0:
+        colour = learn_colour(run_dir, task, person, inputs, jobs, progress)
+        task = dataclasses.replace(task, colour=colour,
+                                   proposal_config=read_proposal_config(run_dir / "proposals.h5"))
+    n_keep = states.shape[2]
     # chunks of 2 frames: the per-frame work is uneven, so small chunks balance the workers
     frames_path = run_per_frame(
         run_dir / FRAMES_NAME, "nbp2d-views", frames_cfg, inputs, info.n_frames, task,
@@ -95,9 +187,9 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
          "states": ((k, N_PARTS, n, 5), np.float32), "weights": ((k, N_PARTS, n), np.float32),
          "map": ((k, N_PARTS, 5), np.float32), "posterior": ((nbp2d.N_VIEWS,), np.float32),
          **({"joint": ((k, config.joint_samples, N_PARTS, 5), np.float32)}
-            if config.joint_samples else {})},
+            if config.joint_samples else {}),
+         **({"proposals": ((N_PARTS, n_keep, 5), np.float32)} if colour is not None else {})},
         jobs=jobs, chunk=2, progress=progress, force=force)
-    person = person_mask(run_dir / "proposals.h5")
     with h5py.File(frames_path, "r") as f:
         views, vscores = f["views"][()].astype(int), f["scores"][()]
         maps = f["map"][()].astype(float)
@@ -115,6 +207,8 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         if config.joint_samples:
             chosen["joint"] = pick("joint")
         posterior = f["posterior"][()]
+        if "proposals" in f:
+            states = f["proposals"][()]
     X = chosen["map"].astype(float)
     markers = markers2d_from_states(X)
     with artifacts.atomic_h5(out) as f:
@@ -132,6 +226,15 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         d.attrs["names"] = json.dumps(list(MARKER_NAMES))
         d.attrs["units"] = "px"
         f.create_dataset("person", data=person)
+        if colour is not None:
+            d = f.create_dataset("proposals/states", data=states.astype(np.float32))
+            d.attrs["about"] = ("the second pass's proposals (10 x 100 per frame): with the "
+                                "colour model of colour/, learned from a silhouette-only "
+                                "first pass (nbp2d_colour.h5)")
+            for name in ("means", "covs", "fg_mean", "fg_cov"):
+                f.create_dataset(f"colour/{name}", data=getattr(colour, name))
+            f["colour"].attrs["space"] = "CIE Lab (OpenCV float: L 0-100)"
+            f["colour"].attrs["weight"] = colour.weight
         f.create_dataset("done", data=np.ones(T, bool))
     if not person.all():
         print(f"{out}: no person found in {int((~person).sum())} of {T} frames: "

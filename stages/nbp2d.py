@@ -22,6 +22,11 @@ part explains yet (:func:`stages.union2d.union_block_search`: single limbs, both
 of a pair together, and again from other torso candidates), then climbs locally; the
 mirror interpretation is the polished configuration with left and right exchanged.
 The view sequence is chosen by Viterbi over these scores (:func:`choose_views`).
+
+The part likelihood may carry a per-part colour term (a Lab Gaussian per part against
+the whole person's, :class:`stages.proposals.ColourModel`), combined with the
+silhouette by independence (§4.2); ``monopose nbp2d`` learns it from a silhouette-only
+first pass over a few frames of the video (``colour_weight``, ``colour_frames``).
 """
 from __future__ import annotations
 
@@ -69,6 +74,9 @@ class Nbp2dConfig:
                                    # proposals (else each belief's best particle)
     joint_samples: int = 9         # whole 2D poses drawn per candidate from that tree
                                    # distribution (predict-moe's 2D inputs; 0: none)
+    colour_weight: float = 0.5     # the per-part colour term of phi(I | X_i) (§4.2), learned
+                                   # from a silhouette-only first pass (0: silhouette only)
+    colour_frames: int = 8         # frames of that first pass, spread over the video
     heading_speed: float = 0.9     # the view sequence's facing-follows-motion prior
     heading_sigma: float = 0.5     # (heading_log_prior): forward speed and spread (m/s)
                                    # of a walker's feet on the ground (0 speed: off)

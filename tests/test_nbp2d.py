@@ -1,6 +1,7 @@
 """nbp2d: the view sequence against brute force, and a small run through the CLI."""
 import itertools
 
+import cv2
 import h5py
 import numpy as np
 import pytest
@@ -189,6 +190,19 @@ def test_nbp2d_run_through_the_cli(tmp_path):
         assert joint.shape == (T, 9, 10, 5) and np.isfinite(joint).all()
         assert f["done"][()].all() and f.attrs["stage"] == "nbp2d"
         err = np.linalg.norm(f["map/markers2d"][()] - g["markers2d"][()], axis=-1).mean()
+        # the colour model of the silhouette-only first pass (nbp2d.colour_weight): the
+        # torso in the shirt's colour, the thighs in the trousers' (render's defaults),
+        # and the second pass's proposals kept for the figures
+        means = f["colour/means"][()]
+        assert f["proposals/states"].shape == (T, 10, 100, 5)
+    lab = lambda rgb: cv2.cvtColor(np.array([[rgb[::-1]]], np.float32) / 255.0,
+                                   cv2.COLOR_BGR2LAB)[0, 0]
+    shirt, trousers = lab((180, 45, 40)), lab((40, 55, 105))
+    d = lambda a, b: float(np.linalg.norm(a - b))
+    assert d(means[0], shirt) < d(means[0], trousers), means[0]
+    assert d(means[6], trousers) < d(means[6], shirt), means[6]
+    with h5py.File(run / "nbp2d_colour.h5") as f:
+        assert 1 <= len(f["frames"]) <= 8 and f["first_pass_map"].shape[1:] == (10, 5)
     # a tiny model and few particles: not accurate, but on the person, not anywhere
     assert err < 80, err
     assert (run / "figures" / "nbp2d_00001.png").stat().st_size > 10000
@@ -197,6 +211,7 @@ def test_nbp2d_run_through_the_cli(tmp_path):
     # per-frame work (nbp2d_views.h5 is not rewritten)
     views_file = run / "nbp2d_views.h5"
     before = views_file.stat().st_mtime_ns
+    colour_before = (run / "nbp2d_colour.h5").stat().st_mtime_ns
     cfg = tmp_path / "noheading.toml"
     cfg.write_text((ROOT / "configs" / "walking.toml").read_text()
                    + "\n[nbp2d]\nheading_speed = 0.0\n")
@@ -205,6 +220,7 @@ def test_nbp2d_run_through_the_cli(tmp_path):
                             "--views", "1", "--jobs", "1", "--quiet"])
     assert r.exit_code == 0, r.output
     assert views_file.stat().st_mtime_ns == before
+    assert (run / "nbp2d_colour.h5").stat().st_mtime_ns == colour_before
     with h5py.File(run / "nbp2d.h5") as f:
         assert '"heading_speed": 0.0' in f.attrs["config"]
         assert f["map/markers2d"].shape == (T, 15, 2)
