@@ -133,11 +133,14 @@ def learn_colour(run_dir: Path, task: Nbp2dTask, person: np.ndarray, inputs: str
 
 
 def read_proposal_config(path: Path) -> ProposalConfig:
-    """The ProposalConfig recorded in proposals.h5 (the second pass proposes alike)."""
+    """The ProposalConfig recorded in proposals.h5 (the second pass proposes alike;
+    settings it does not record keep their defaults)."""
     with h5py.File(path, "r") as f:
-        d = json.loads(f.attrs["config"])["proposals"]
-    d["foreshortening"] = tuple(d["foreshortening"])
-    return ProposalConfig(**d)
+        d = json.loads(f.attrs["config"]).get("proposals", {})
+    known = {k: v for k, v in d.items() if k in ProposalConfig.__dataclass_fields__}
+    if "foreshortening" in known:
+        known["foreshortening"] = tuple(known["foreshortening"])
+    return ProposalConfig(**known)
 
 
 def read_proposals(run_dir: Path) -> tuple[np.ndarray, np.ndarray, str]:
