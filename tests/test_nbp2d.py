@@ -224,3 +224,28 @@ def test_nbp2d_run_through_the_cli(tmp_path):
     with h5py.File(run / "nbp2d.h5") as f:
         assert '"heading_speed": 0.0' in f.attrs["config"]
         assert f["map/markers2d"].shape == (T, 15, 2)
+
+
+def test_colour_pass_frames_are_spread_over_the_frames_with_a_person():
+    from monopose_cli.nbp2d_job import colour_frames
+    person = np.array([False] * 3 + [True] * 10 + [False] * 2 + [True] * 5)
+    # 15 frames with a person (3..12, 15..19); positions linspace(0, 14, 4) -> 0, 5, 9, 14
+    assert colour_frames(person, 4) == [3, 8, 12, 19]
+    assert colour_frames(person, 100) == np.flatnonzero(person).tolist()
+    assert colour_frames(np.zeros(6, bool), 8) == []
+
+
+def test_second_pass_proposes_as_the_recorded_config(tmp_path):
+    """The second (colour) pass proposes with proposals.h5's recorded settings; settings
+    an older file lacks keep their defaults, settings it has that are gone are ignored."""
+    import json
+
+    from monopose_cli.nbp2d_job import read_proposal_config
+    from stages.proposals import ProposalConfig
+    path = tmp_path / "proposals.h5"
+    with h5py.File(path, "w") as f:
+        f.attrs["config"] = json.dumps({"proposals": {"n_keep": 50, "stride": 2,
+                                                      "foreshortening": [1.0, 0.5],
+                                                      "a_setting_now_gone": 3}})
+    cfg = read_proposal_config(path)
+    assert cfg == ProposalConfig(n_keep=50, stride=2, foreshortening=(1.0, 0.5))
