@@ -94,19 +94,19 @@ def colour_frames(person: np.ndarray, n: int) -> list[int]:
 
 
 def learn_colour(run_dir: Path, task: Nbp2dTask, person: np.ndarray, inputs: str,
-                 jobs: int, progress: bool) -> ColourModel | None:
+                 jobs: int, progress: bool, force: bool = False) -> ColourModel | None:
     """The per-part colour model of §4.2, learned from the video itself: a silhouette-only
     first pass of the 2D stage on ``colour_frames`` frames, then a Lab Gaussian per part
     from the foreground pixels under that pass's most likely configurations
     (:func:`stages.proposals.fit_colour_model`; a part seen on too few pixels keeps the
     whole person's Gaussian). Cached in ``RUN/nbp2d_colour.h5`` (atomic; the first
-    pass is deterministic, so a rerun after a kill learns the same model). None when no
-    frame shows a person."""
+    pass is deterministic, so a rerun after a kill learns the same model; ``force``
+    recomputes it). None when no frame shows a person."""
     cfg = task.config
     key = {"colour_weight": cfg.colour_weight, "colour_frames": cfg.colour_frames,
            "first_pass": cfg.per_frame_settings() | {"colour_weight": 0.0}}
     path = Path(run_dir) / COLOUR_NAME
-    if up_to_date(path, "nbp2d-colour", key, inputs):
+    if not force and up_to_date(path, "nbp2d-colour", key, inputs):
         with h5py.File(path, "r") as f:
             if not f["means"].shape[0]:
                 return None
@@ -179,7 +179,7 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
     person = person_mask(run_dir / "proposals.h5")
     colour = None
     if config.colour_weight > 0:
-        colour = learn_colour(run_dir, task, person, inputs, jobs, progress)
+        colour = learn_colour(run_dir, task, person, inputs, jobs, progress, force)
         task = dataclasses.replace(task, colour=colour,
                                    proposal_config=read_proposal_config(run_dir / "proposals.h5"))
     n_keep = states.shape[2]

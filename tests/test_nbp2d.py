@@ -224,6 +224,15 @@ def test_nbp2d_run_through_the_cli(tmp_path):
     with h5py.File(run / "nbp2d.h5") as f:
         assert '"heading_speed": 0.0' in f.attrs["config"]
         assert f["map/markers2d"].shape == (T, 15, 2)
+    # --force learns the colour again, to the same model (the first pass is
+    # deterministic: a run killed before the model was written learns the same one)
+    r = runner.invoke(app, ["nbp2d", str(run), "--model", str(tmp_path / "body2d.h5"),
+                            "--config", str(cfg), "--particles", "20", "--iterations", "2",
+                            "--views", "1", "--jobs", "2", "--quiet", "--force"])
+    assert r.exit_code == 0, r.output
+    assert (run / "nbp2d_colour.h5").stat().st_mtime_ns != colour_before
+    with h5py.File(run / "nbp2d.h5") as f:
+        np.testing.assert_array_equal(f["colour/means"][()], means)
 
 
 def test_colour_pass_frames_are_spread_over_the_frames_with_a_person():
