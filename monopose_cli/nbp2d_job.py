@@ -28,7 +28,8 @@ from stages.limbs2d import LimbModel
 from stages.proposals import ColourModel, ProposalConfig, fit_colour_model, proposals_from_features
 
 from . import artifacts
-from .proposals_job import check_frame_count, format_frames, person_mask, read_frames, read_run_inputs
+from .proposals_job import (check_frame_count, format_frames, person_mask, read_frames,
+                            read_proposal_config, read_run_inputs)
 from .runner import frame_rng, map_tasks, run_per_frame, up_to_date
 
 FRAMES_NAME = "nbp2d_views.h5"
@@ -57,8 +58,9 @@ class Nbp2dTask:
         out = {k: [] for k in names}
         for t, img in zip(frames, read_frames(self.video, frames)):
             feats = compute_features(img, self.background)
-            states, scores = self.states[t].astype(float), self.scores[t].astype(float)
-            if self.colour is not None:   # the second pass: proposals with colour too
+            if self.colour is None:
+                states, scores = self.states[t].astype(float), self.scores[t].astype(float)
+            else:                         # the second pass: proposals with colour too
                 states, scores = proposals_from_features(feats, self.camera,
                                                          self.proposal_config, self.colour)
             r = nbp2d.infer_frame(feats, states, scores, self.model, self.config,
@@ -70,18 +72,6 @@ class Nbp2dTask:
                 if k in out:
                     out[k].append(v)
         return {k: np.stack(v) for k, v in out.items()}
-
-
-@dataclass
-class FirstPassTask:
-    """The silhouette-only first pass on a few frames (runs in a worker): each frame's
-    most likely configuration (10, 5)."""
-
-    task: Nbp2dTask
-
-    def __call__(self, t: int) -> np.ndarray:
-        first = dataclasses.replace(self.task, colour=None)
-        return first([t])["map"][0, 0]
 
 
 def colour_frames(person: np.ndarray, n: int) -> list[int]:
@@ -96,51 +86,52 @@ def colour_frames(person: np.ndarray, n: int) -> list[int]:
 def learn_colour(run_dir: Path, task: Nbp2dTask, person: np.ndarray, inputs: str,
                  jobs: int, progress: bool, force: bool = False) -> ColourModel | None:
     """The per-part colour model of §4.2, learned from the video itself: a silhouette-only
-    first pass of the 2D stage on ``colour_frames`` frames, then a Lab Gaussian per part
-    from the foreground pixels under that pass's most likely configurations
-    (:func:`stages.proposals.fit_colour_model`; a part seen on too few pixels keeps the
-    whole person's Gaussian). Cached in ``RUN/nbp2d_colour.h5`` (atomic; the first
-    pass is deterministic, so a rerun after a kill learns the same model; ``force``
-    recomputes it). None when no frame shows a person."""
-    cfg = task.config
-    key = {"colour_weight": cfg.colour_weight, "colour_frames": cfg.colour_frames,
-           "first_pass": cfg.per_frame_settings() | {"colour_weight": 0.0}}
+    first pass of the 2D stage (``task``, without colour) on ``colour_frames`` frames,
+    then a Lab Gaussian per part from the foreground pixels under that pass's most
+    likely configurations (:func:`stages.proposals.fit_colour_model`; a part seen on too
+    few pixels keeps the whole person's Gaussian). Cached in ``RUN/nbp2d_colour.h5``
+    (atomic; the first pass is deterministic, so a rerun after a kill learns the same
+    model; ``force`` recomputes it). None when no frame shows a person."""
+    key = task.config.per_frame_settings()
     path = Path(run_dir) / COLOUR_NAME
     if not force and up_to_date(path, "nbp2d-colour", key, inputs):
         with h5py.File(path, "r") as f:
-            if not f["means"].shape[0]:
-                return None
-            return ColourModel(f["means"][()], f["covs"][()], f["fg_mean"][()],
-                               f["fg_cov"][()], float(f.attrs["weight"]))
-    frames = colour_frames(person, cfg.colour_frames)
-    maps = list(map_tasks(FirstPassTask(task), [(t,) for t in frames], jobs, progress,
-                          "nbp2d: colour pass", None))
+            return read_colour(f) if "means" in f else None
+    frames = colour_frames(person, task.config.colour_frames)
+    maps = [r["map"][0, 0] for r in map_tasks(task, [([t],) for t in frames], jobs,
+                                               progress, "nbp2d: colour pass")]
     model = None
     if frames:
         feats = [compute_features(img, task.background)
                  for img in read_frames(task.video, frames)]
         model = fit_colour_model([f.lab for f in feats], [f.fg for f in feats],
-                                 [X[:, None] for X in maps], weight=cfg.colour_weight)
+                                 [X[:, None] for X in maps],
+                                 weight=task.config.colour_weight)
     with artifacts.atomic_h5(path) as f:
         artifacts.stamp(f, "nbp2d-colour", key, inputs)
-        for name in ("means", "covs", "fg_mean", "fg_cov"):
-            f.create_dataset(name, data=getattr(model, name) if model else np.zeros((0,)))
-        f.attrs["weight"] = cfg.colour_weight
+        if model is not None:
+            write_colour(f, model)
         f.create_dataset("frames", data=np.array(frames, int))
         f.create_dataset("first_pass_map", data=np.array(maps, np.float32).reshape(-1, N_PARTS, 5))
         f.create_dataset("done", data=np.ones(len(person), bool))   # one model, every frame
     return model
 
 
-def read_proposal_config(path: Path) -> ProposalConfig:
-    """The ProposalConfig recorded in proposals.h5 (the second pass proposes alike;
-    settings it does not record keep their defaults)."""
-    with h5py.File(path, "r") as f:
-        d = json.loads(f.attrs["config"]).get("proposals", {})
-    known = {k: v for k, v in d.items() if k in ProposalConfig.__dataclass_fields__}
-    if "foreshortening" in known:
-        known["foreshortening"] = tuple(known["foreshortening"])
-    return ProposalConfig(**known)
+COLOUR_FIELDS = ("means", "covs", "fg_mean", "fg_cov")
+
+
+def write_colour(group: h5py.Group, model: ColourModel) -> None:
+    """A ColourModel's Gaussians and weight into an HDF5 group."""
+    for name in COLOUR_FIELDS:
+        group.create_dataset(name, data=getattr(model, name))
+    group.attrs["space"] = "CIE Lab (OpenCV float: L 0-100)"
+    group.attrs["weight"] = model.weight
+
+
+def read_colour(group: h5py.Group) -> ColourModel:
+    """The ColourModel of :func:`write_colour`."""
+    return ColourModel(*(group[name][()] for name in COLOUR_FIELDS),
+                       weight=float(group.attrs["weight"]))
 
 
 def read_proposals(run_dir: Path) -> tuple[np.ndarray, np.ndarray, str]:
@@ -172,7 +163,7 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         with h5py.File(out, "r") as f:
             chosen = {"states": f["beliefs/states"][()], "weights": f["beliefs/weights"][()],
                       "map": f["map/X"][()]}
-            if "proposals/states" in f:     # the second pass's own proposals (colour)
+            if figures and "proposals/states" in f:   # the second pass's own (colour)
                 states = f["proposals/states"][()]
         written = [str(p) for p in write_figures(run_dir, video, states, chosen, figures or [])]
         return {"out": str(out), "frames": info.n_frames, "figures": written, "cached": True}
@@ -234,10 +225,7 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
             d.attrs["about"] = ("the second pass's proposals (10 x 100 per frame): with the "
                                 "colour model of colour/, learned from a silhouette-only "
                                 "first pass (nbp2d_colour.h5)")
-            for name in ("means", "covs", "fg_mean", "fg_cov"):
-                f.create_dataset(f"colour/{name}", data=getattr(colour, name))
-            f["colour"].attrs["space"] = "CIE Lab (OpenCV float: L 0-100)"
-            f["colour"].attrs["weight"] = colour.weight
+            write_colour(f.create_group("colour"), colour)
         f.create_dataset("done", data=np.ones(T, bool))
     if not person.all():
         print(f"{out}: no person found in {int((~person).sum())} of {T} frames: "

@@ -236,9 +236,19 @@ def person_mask(proposals_path: Path, min_person_px: int | None = None) -> np.nd
         if "foreground_px" not in f:
             return np.ones(len(f["done"]), bool)
         if min_person_px is None:
-            min_person_px = json.loads(f.attrs["config"])["proposals"].get(
-                "min_person_px", ProposalConfig.min_person_px)
+            min_person_px = recorded_config(f).min_person_px
         return f["foreground_px"][()] >= min_person_px
+
+
+def recorded_config(f: h5py.File) -> ProposalConfig:
+    """The ProposalConfig an open proposals.h5 was made with (:meth:`ProposalConfig.from_dict`)."""
+    return ProposalConfig.from_dict(json.loads(f.attrs["config"]).get("proposals", {}))
+
+
+def read_proposal_config(path: Path) -> ProposalConfig:
+    """The ProposalConfig recorded in the proposals.h5 at ``path``."""
+    with h5py.File(path, "r") as f:
+        return recorded_config(f)
 
 
 def frames_without_person(proposals_path: Path, min_person_px: int | None = None

@@ -388,6 +388,15 @@ class ProposalConfig:
         d["foreshortening"] = list(self.foreshortening)
         return d
 
+    @classmethod
+    def from_dict(cls, d: dict) -> "ProposalConfig":
+        """The inverse of :meth:`to_dict`, for a config recorded in an artifact: settings
+        it does not hold keep their defaults, settings no longer known are ignored."""
+        known = {k: v for k, v in d.items() if k in cls.__dataclass_fields__}
+        if "foreshortening" in known:
+            known["foreshortening"] = tuple(known["foreshortening"])
+        return cls(**known)
+
 
 @dataclass(frozen=True)
 class ProposalGrid:
