@@ -216,6 +216,8 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.track.mirror_refine_iter >= 0, "track.mirror_refine_iter", "must be >= 0"),
         (cfg.track.smooth_s >= 0, "track.smooth_s", "must be >= 0"),
         (cfg.track.refit_root_m >= 0, "track.refit_root_m", "must be >= 0"),
+        (cfg.track.width_tolerance >= 0, "track.width_tolerance", "must be >= 0"),
+        (cfg.track.width_passes >= 1, "track.width_passes", "must be >= 1"),
         (0 <= cfg.track.outlier_weight < 1, "track.outlier_weight", "must be within 0..1"),
         (cfg.track.outlier_scale >= 1, "track.outlier_scale", "must be >= 1"),
         (cfg.track.refine_sigma_px > 0, "track.refine_sigma_px", "must be > 0"),
@@ -227,6 +229,8 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
              cfg.chamfer.edge_weight) >= 0, "chamfer.*_weight", "must be >= 0"),
         (cfg.chamfer.along >= 1 and cfg.chamfer.across >= 1, "chamfer.along/across",
          "must be >= 1"),
+        (0.2 <= cfg.chamfer.radius_scale <= 5, "chamfer.radius_scale",
+         "must be within 0.2..5 (the body's radii times this)"),
     ]
     for ok, key, msg in checks:
         if not ok:

@@ -79,7 +79,8 @@ def run_infer(video: Path, camera: Path, background: Path | None, cfg: ActionCon
         last = step()
         seconds[name] = time.perf_counter() - t0
     total = sum(seconds.values())
-    fit = {k: last[k] for k in ("fit_median_px", "poor_frames", "fit_frames") if k in last}
+    fit = {k: last[k] for k in ("fit_median_px", "poor_frames", "fit_frames", "radius_scale",
+                                "measured_radius_scale") if k in last}
     return {"out": str(out), "frames": n, "seconds": seconds, "total_seconds": total,
             "track": str(Path(out) / "track.h5"), "models": [str(moe_path), str(limbs_path)],
             **fit}

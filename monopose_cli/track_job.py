@@ -4,7 +4,9 @@
 The per-frame image features (silhouette and edge distance maps) are computed in
 parallel, then the runs of the chain smoother over the batch (one per worker), then
 the fit of every run's poses to their frames, their combination, the depth mirrors'
-fit and the combination again under the heading prior, then ``track.rounds`` rounds of
+fit and the combination again under the heading prior; with ``track.fit_width`` the
+person's width is measured at that track (stages.body_width) and all of this runs
+once more with the body's radii scaled to it; then ``track.rounds`` rounds of
 the combined track's limbs re-seated on the images (stages.limbs3d) and its smoothing
 over time (with one more fit to the images between two smoothings). The artifact is
 written atomically and reused when its config and inputs are unchanged; a killed run
@@ -22,7 +24,7 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from stages import chamfer, fit2d, limbs3d, track3d
+from stages import body_width, chamfer, fit2d, limbs3d, track3d
 from stages.body.skeleton import MARKER_NAMES, forward_kinematics
 from stages.errors import InputError
 from stages.features import compute_features
@@ -190,6 +192,69 @@ class SmoothTask:
                                      self.config)
 
 
+@dataclass(frozen=True)
+class TrackScene:
+    """What every pass of the tracker over one video shares: the camera, the frames'
+    features and person mask (T,), the stance and heading priors, the frame rate and
+    how the work runs."""
+
+    camera: object
+    feats: list
+    person: np.ndarray
+    stance: track3d.Stance | None
+    heading: track3d.Heading | None
+    fps: float
+    jobs: int
+    progress: bool
+
+
+def combined_track(scene: TrackScene, proposals: list, temporal, samples: np.ndarray,
+                   expected: np.ndarray, config: track3d.TrackConfig,
+                   chamfer_config: chamfer.ChamferConfig
+                   ) -> tuple[track3d.TrackResult, np.ndarray, np.ndarray]:
+    """The runs of the chain smoother, the MoE expected poses as one more candidate,
+    every candidate fitted to its frames, their combination, and with the heading
+    prior the depth mirrors' fit and the combination again.
+
+    Returns
+    -------
+    res : TrackResult
+        The combined track.
+    smoothed : ndarray of shape (T, K, 47)
+        The K candidates before the fit.
+    path : ndarray of shape (T,)
+        The candidate each frame took (K + k: the depth mirror of candidate k).
+    """
+    sc = scene
+    loglik = FrameLikelihood(sc.camera, sc.feats, chamfer_config, sc.stance, sc.person)
+    n_runs = max(config.restarts, 1)
+    runs = list(map_tasks(SmoothTask(proposals, temporal, loglik, config),
+                          [(k,) for k in range(n_runs)], sc.jobs, sc.progress,
+                          "track: smoothing", [len(expected)] * n_runs))
+    if config.moe_candidate:
+        # a candidate that follows no lineage: when every run's particles have settled
+        # on a wrong reading, the per-frame MoE expected pose, fitted, is still there
+        # (its particle set: the frame's MoE samples, cycled to the runs' particle count)
+        n = runs[0].particles.shape[1]
+        particles = samples[:, np.arange(n) % samples.shape[1]]
+        runs.append(track3d.TrackResult(pose=expected.astype(float), particles=particles,
+                                        weights=np.full(particles.shape[:2], 1.0 / n)))
+    smoothed = np.stack([r.pose for r in runs], 1)                     # (T, K, 47)
+    poses = smoothed
+    if config.refine_iter > 0:
+        poses = refine_poses(smoothed, sc.camera, sc.feats, sc.person, chamfer_config,
+                             config, sc.jobs, sc.progress, sc.stance)
+    ll = loglik.frames(poses)                                          # (T, K)
+    for k, r in enumerate(runs):
+        r.pose, r.log_likelihood = poses[:, k], ll[:, k]
+    path = track3d.combine_runs(poses, ll, config.motion_m_per_s / sc.fps)
+    if sc.heading is not None:
+        runs, path = resolve_depth_mirror(runs, path, sc.heading, sc.camera, sc.feats,
+                                          sc.person, loglik, chamfer_config, config, sc.fps,
+                                          sc.jobs, sc.progress, sc.stance)
+    return track3d.pick_path(runs, path), smoothed, path
+
+
 def read_person(run_dir: Path, n_frames: int) -> np.ndarray:
     """nbp2d.h5's per-frame ``person`` mask (all True when absent)."""
     with h5py.File(Path(run_dir) / "nbp2d.h5", "r") as f:
@@ -227,7 +292,7 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     out = run_dir / OUT_NAME
     if not force and up_to_date(out, STAGE, cfg, inputs, len(expected)):
         return {"out": str(out), "frames": len(expected), "cached": True,
-                **fit_summary(read_image_px(out))}
+                **read_radius_scale(out), **fit_summary(read_image_px(out))}
     if out.exists() and not force:
         print(f"{out}: made with another config or inputs; recomputing", file=sys.stderr)
     feats = frame_features(video, background, info.n_frames, chamfer_config, config.seed,
@@ -239,33 +304,26 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
                                 config.balance_m)
 
     person = read_person(run_dir, len(expected))
-    loglik = FrameLikelihood(camera, feats, chamfer_config, stance, person)
     proposals, temporal = track3d.chain_potentials(samples, expected, rates, fps, config)
-    n_runs = max(config.restarts, 1)
-    runs = list(map_tasks(SmoothTask(proposals, temporal, loglik, config),
-                          [(k,) for k in range(n_runs)], jobs, progress, "track: smoothing",
-                          [len(expected)] * n_runs))
-    if config.moe_candidate:
-        # a candidate that follows no lineage: when every run's particles have settled
-        # on a wrong reading, the per-frame MoE expected pose, fitted, is still there
-        # (its particle set: the frame's MoE samples, cycled to the runs' particle count)
-        n = runs[0].particles.shape[1]
-        particles = samples[:, np.arange(n) % samples.shape[1]]
-        runs.append(track3d.TrackResult(pose=expected.astype(float), particles=particles,
-                                        weights=np.full(particles.shape[:2], 1.0 / n)))
-    smoothed = np.stack([r.pose for r in runs], 1)                     # (T, K, 47)
-    poses = smoothed
-    if config.refine_iter > 0:
-        poses = refine_poses(smoothed, camera, feats, person, chamfer_config, config, jobs,
-                             progress, stance)
-    ll = loglik.frames(poses)                                          # (T, K)
-    for k, r in enumerate(runs):
-        r.pose, r.log_likelihood = poses[:, k], ll[:, k]
-    path = track3d.combine_runs(poses, ll, config.motion_m_per_s / fps)
-    if heading is not None:
-        runs, path = resolve_depth_mirror(runs, path, heading, camera, feats, person, loglik,
-                                          chamfer_config, config, fps, jobs, progress, stance)
-    res = track3d.pick_path(runs, path)
+    scene = TrackScene(camera, feats, person, stance, heading, fps, jobs, progress)
+    res, smoothed, path = combined_track(scene, proposals, temporal, samples, expected,
+                                         config, chamfer_config)
+    radius_scale, measured = chamfer_config.radius_scale, float("nan")
+    for _ in range(config.width_passes if config.fit_width else 0):
+        # the person's width measured at this track; when it differs from the radii
+        # used by more than track.width_tolerance, the whole combination again with
+        # the body's radii times it (stages.body_width; a track with too narrow radii
+        # comes too near, which makes the person measure a little narrower, so a
+        # second measurement can still move)
+        measured, _ = body_width.estimate_radius_scale(
+            res.pose[person], camera, [f for f, p in zip(feats, person) if p], chamfer_config)
+        if abs(measured / radius_scale - 1) <= config.width_tolerance:
+            break
+        radius_scale = measured
+        chamfer_config = dataclasses.replace(chamfer_config, radius_scale=radius_scale)
+        res, smoothed, path = combined_track(scene, proposals, temporal, samples, expected,
+                                             config, chamfer_config)
+    loglik = FrameLikelihood(camera, feats, chamfer_config, stance, person)
     for _ in range(config.rounds):        # alternate between the images and time
         if library is not None:
             res.pose = reseat_poses(res.pose, camera, feats, person, library,
@@ -279,9 +337,9 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
                                                chamfer_config)[0] if person[t] else np.nan
                          for t in range(len(res.pose))])
     write_track(out, res, cfg, inputs, fps, chosen_smoothed(smoothed, path, camera), path,
-                image_px)
+                image_px, radius_scale, measured)
     return {"out": str(out), "frames": len(expected), "cached": False,
-            **fit_summary(image_px)}
+            **width_summary(radius_scale, measured), **fit_summary(image_px)}
 
 
 #: A frame whose tracked pose is on average this far (px) from explaining its image
@@ -301,6 +359,25 @@ def fit_summary(image_px: np.ndarray | None) -> dict:
             "fit_frames": int(ok.sum())}
 
 
+def read_radius_scale(path: Path) -> dict:
+    """``radius_scale`` and ``measured_radius_scale`` of a track.h5 (empty for one
+    written before they were recorded)."""
+    with h5py.File(path, "r") as f:
+        if "radius_scale" not in f.attrs:
+            return {}
+        return width_summary(float(f.attrs["radius_scale"]),
+                             float(f.attrs.get("measured_radius_scale", np.nan)))
+
+
+def width_summary(radius_scale: float, measured: float) -> dict:
+    """``radius_scale`` (the radii's scale the track used) and, when the width was
+    measured (finite), ``measured_radius_scale``."""
+    out = {"radius_scale": radius_scale}
+    if np.isfinite(measured):
+        out["measured_radius_scale"] = measured
+    return out
+
+
 def read_image_px(path: Path) -> np.ndarray | None:
     """track.h5's per-frame ``image_px``, if it has one."""
     with h5py.File(path, "r") as f:
@@ -311,9 +388,16 @@ def fit_lines(r: dict) -> list[tuple[str, bool]]:
     """What to print of a track's image fit: (line, is_warning) pairs."""
     if "poor_frames" not in r:
         return []
+    width = ""
+    if "measured_radius_scale" in r:
+        width = f"; body width measured {r['measured_radius_scale']:.2f} x the model's"
+        width += (f" (tracked with {r['radius_scale']:.2f})"
+                  if r["radius_scale"] != r["measured_radius_scale"] else " (tracked with it)")
+    elif "radius_scale" in r:
+        width = f"; body width {r['radius_scale']:.2f} x the model's (as configured)"
     lines = [(f"image fit: median {r['fit_median_px']:.2f} px from explaining the frame; "
-              f"{r['poor_frames']} of {r['fit_frames']} frames above {POOR_FIT_PX:g} px",
-              False)]
+              f"{r['poor_frames']} of {r['fit_frames']} frames above {POOR_FIT_PX:g} px"
+              f"{width}", False)]
     if r["poor_frames"] > 0.1 * max(r["fit_frames"], 1):
         lines.append((f"track: warning: {r['poor_frames']} of {r['fit_frames']} frames are "
                       f"poorly explained by the tracked pose: the 3D poses there are not to "
@@ -406,18 +490,26 @@ def chosen_smoothed(smoothed: np.ndarray, path: np.ndarray, camera) -> np.ndarra
 
 def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
                 fps: float, smoothed: np.ndarray, run: np.ndarray,
-                image_px: np.ndarray) -> None:
+                image_px: np.ndarray, radius_scale: float = 1.0,
+                measured_radius_scale: float = float("nan")) -> None:
     """The FORMATS.md tracking artifact, written atomically: ``pose`` and ``markers3d``
     are the reported poses (fitted, combined, smoothed and refitted), ``smoothed/pose``
     the chosen candidates before the image fit, ``smoothed/run`` which candidate each
     frame took: 0 … R - 1 the smoother runs (R = ``track.restarts``), R the MoE
     expected pose (``track.moe_candidate``),
     K + k the depth mirror of candidate k (``track.heading``; K candidates before);
-    ``image_px`` each frame's image fit (:func:`stages.chamfer.mean_distance`)."""
+    ``image_px`` each frame's image fit (:func:`stages.chamfer.mean_distance`);
+    attributes ``radius_scale``: the body's radii times this in the reported poses' fit,
+    ``measured_radius_scale``: the person's width measured in the video
+    (``track.fit_width``, :mod:`stages.body_width`; used when it differs from
+    ``chamfer.radius_scale`` by more than ``track.width_tolerance``; NaN: not
+    measured)."""
     markers = forward_kinematics(res.pose).markers * 1e3
     with artifacts.atomic_h5(out) as f:
         artifacts.stamp(f, STAGE, cfg, inputs)
         f.attrs["fps"] = fps
+        f.attrs["radius_scale"] = float(radius_scale)
+        f.attrs["measured_radius_scale"] = float(measured_radius_scale)
         f.create_dataset("pose", data=res.pose)
         d = f.create_dataset("markers3d", data=markers.astype(np.float32))
         d.attrs["names"] = json.dumps(list(MARKER_NAMES))

@@ -48,6 +48,8 @@ class ChamferConfig:
                                    # renders, with capsules and shadows too)
     along: int = 6                 # sample points along each part's axis
     across: int = 3                # interior sample points across each part
+    radius_scale: float = 1.0      # the body's radii (skeleton.PART_RADII) times this: the
+                                   # person's width (track.fit_width estimates it)
 
 
 @dataclass(frozen=True)
@@ -101,8 +103,8 @@ def chamfer_features(fg: np.ndarray, edges: np.ndarray, config: ChamferConfig,
 
 
 # ------------------------------------------------------------------ projection
-def projected_parts(Y: np.ndarray, camera: Camera, points: np.ndarray | None = None
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def projected_parts(Y: np.ndarray, camera: Camera, points: np.ndarray | None = None,
+                    radius_scale: float = 1.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The ten tapered cylinders of poses Y in the image.
 
     Parameters
@@ -110,6 +112,8 @@ def projected_parts(Y: np.ndarray, camera: Camera, points: np.ndarray | None = N
     Y : ndarray of shape (N, 47)
     points : ndarray of shape (N, 16, 3), optional
         Y's forward-kinematics points, when the caller has them already.
+    radius_scale : float
+        The body's radii (:data:`stages.body.skeleton.PART_RADII`) times this.
 
     Returns
     -------
@@ -125,7 +129,7 @@ def projected_parts(Y: np.ndarray, camera: Camera, points: np.ndarray | None = N
     ends3d = part_endpoints(points)                                    # (N, P, 2, 3)
     z = camera.to_camera(ends3d)[..., 2]                               # (N, P, 2)
     ends = camera.project(ends3d)
-    radii = PART_RADII[None] * camera.K[1, 1] / np.maximum(z, 1e-3)
+    radii = radius_scale * PART_RADII[None] * camera.K[1, 1] / np.maximum(z, 1e-3)
     return ends, radii, z.mean(axis=-1)
 
 
@@ -298,7 +302,8 @@ def point_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
     the distance maps (nearest pixel, or :func:`_bilinear` for smooth residuals);
     ``points``: Y's forward-kinematics points, if at hand; ``dtype``: of the
     point-to-part distances (see :func:`part_distances`)."""
-    ends, radii, depth = projected_parts(np.atleast_2d(Y), camera, points)
+    ends, radii, depth = projected_parts(np.atleast_2d(Y), camera, points,
+                                         config.radius_scale)
     return part_distances(ends, radii, feats, config, lookup, depth=depth, dtype=dtype)
 
 
@@ -495,11 +500,12 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
     ndarray of shape (N, D, R): the derivative of each residual along each direction.
     """
     N, D = Y_steps.shape[:2]
-    ends, radii, depth = projected_parts(Y, camera, points)
+    ends, radii, depth = projected_parts(Y, camera, points, config.radius_scale)
     P = ends.shape[1]
     d0 = part_distances(ends, radii, feats, config, _bilinear, depth=depth, nearest=True)
     theta = np.concatenate([ends.reshape(N, P, 4), radii], axis=-1)            # (N, P, 6)
-    ends_s, radii_s, _ = projected_parts(Y_steps.reshape(N * D, -1), camera, points_steps)
+    ends_s, radii_s, _ = projected_parts(Y_steps.reshape(N * D, -1), camera, points_steps,
+                                         config.radius_scale)
     theta_s = np.concatenate([ends_s.reshape(N, D, P, 4), radii_s.reshape(N, D, P, 2)],
                              axis=-1)
     dtheta = (theta_s - theta[:, None]) / eps                                  # (N, D, P, 6)

@@ -67,6 +67,16 @@ class TrackConfig:
                                     # limbs (stages.limbs3d; 0: off), before smoothing
     rounds: int = 2                 # rounds of re-seating, smoothing, refit, smoothing
                                     # (chosen on the train renders from 1, 2, 3)
+    fit_width: bool = True          # measure the person's width (the radius scale of the
+                                    # body's cylinders, stages.body_width) at the combined
+                                    # track, and track again with it (False: keep
+                                    # chamfer.radius_scale; chosen on the train renders)
+    width_tolerance: float = 0.05   # ... only when the measured width differs from
+                                    # chamfer.radius_scale by more than this fraction (a
+                                    # 5% wider body is tracked ~0.7% too near, within the
+                                    # runs' spread; a second track doubles the time)
+    width_passes: int = 2           # at most this many width measurements, each of the
+                                    # track made with the width measured before
     refit_root_m: float = 0.3       # the smoothed track fitted to the images once more,
                                     # root prior std (m) around it, and smoothed again
                                     # (0: off; chosen on the train renders)

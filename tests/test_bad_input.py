@@ -132,6 +132,7 @@ def fx(tmp_path_factory):
     # configs
     (d / "unknown_key.toml").write_text("[track]\nn_particle = 100\n")
     (d / "out_of_range.toml").write_text("[track]\nn_particles = 1\n")
+    (d / "zero_width.toml").write_text("[chamfer]\nradius_scale = 0.0\n")
     return d
 
 
@@ -204,6 +205,9 @@ CASES = [
      ["moe_no_library.h5", "limb library", "train-moe"], ["{d}/run_track/track.h5"]),
     ("config out of range", "track {d}/run_track --model {d}/moe_model.h5 "
      "--config {d}/out_of_range.toml", ["out_of_range.toml", "track.n_particles"],
+     ["{d}/run_track/track.h5"]),
+    ("config width out of range", "track {d}/run_track --model {d}/moe_model.h5 "
+     "--config {d}/zero_width.toml", ["zero_width.toml", "chamfer.radius_scale"],
      ["{d}/run_track/track.h5"]),
     ("config out of range (infer)", "infer {seq}/video.avi --camera {seq}/camera.json "
      "--config {d}/out_of_range.toml --out {o}/run --models {o}/models --mocap "

@@ -53,7 +53,12 @@ def test_infer_then_eval_through_the_cli(tmp_path):
         assert np.isfinite(f["log_likelihood"][()]).all()
         image_px = f["image_px"][()]
         assert image_px.shape == (T,) and np.all(image_px[np.isfinite(image_px)] >= 0)
+        # the person's width measured in the video (our renderer's body: the model's)
+        width = f.attrs["measured_radius_scale"]
+        assert 0.9 < width < 1.15, width
+        assert f.attrs["radius_scale"] in (1.0, width)
     assert "image fit: median" in r.output
+    assert f"body width measured {width:.2f} x the model's" in r.output
     # every stage is cached: a second run recomputes nothing and gives the same poses
     before = {n: (run / n).stat().st_mtime_ns for n in stages}
     r = runner.invoke(app, args)
