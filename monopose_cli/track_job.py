@@ -5,8 +5,10 @@ The per-frame image features (silhouette and edge distance maps) are computed in
 parallel, then the runs of the chain smoother over the batch (one per worker), then
 the fit of every run's poses to their frames, their combination, the depth mirrors'
 fit and the combination again under the heading prior; with ``track.fit_width`` the
-person's width is measured at that track (stages.body_width) and all of this runs
-once more with the body's radii scaled to it; then ``track.rounds`` rounds of
+person's width is measured at that track (stages.body_width) and, when it is more
+than ``track.width_tolerance`` off the radii used, all of this runs again with the
+body's radii scaled to it (at most ``track.width_passes`` measurements); then
+``track.rounds`` rounds of
 the combined track's limbs re-seated on the images (stages.limbs3d) and its smoothing
 over time (with one more fit to the images between two smoothings). The artifact is
 written atomically and reused when its config and inputs are unchanged; a killed run
@@ -391,7 +393,7 @@ def fit_lines(r: dict) -> list[tuple[str, bool]]:
     width = ""
     if "measured_radius_scale" in r:
         width = f"; body width measured {r['measured_radius_scale']:.2f} x the model's"
-        width += (f" (tracked with {r['radius_scale']:.2f})"
+        width += (f" (tracked with {r['radius_scale']:.2f}: within track.width_tolerance)"
                   if r["radius_scale"] != r["measured_radius_scale"] else " (tracked with it)")
     elif "radius_scale" in r:
         width = f"; body width {r['radius_scale']:.2f} x the model's (as configured)"
