@@ -228,6 +228,10 @@ def predict_moe(input: Path = typer.Argument(..., help="A run folder with nbp2d.
                 per_pose: int = typer.Option(5, "--per-pose", min=1,
                                              help="Samples of p(Y|X) per 2D pose (run mode)."),
                 seed: int = typer.Option(0, "--seed"),
+                ground_weight: Optional[float] = typer.Option(
+                    None, "--ground-weight", help="Weight of the feet-on-the-ground equation "
+                    "of the depth solve (run mode; default: [predict] ground_weight of the "
+                    "model's action config; < 0: the model's own)."),
                 jobs: int = typer.Option(-1, "--jobs", "-j", help="Workers (-1: all cores)."),
                 force: bool = typer.Option(False, "--force", help="Recompute every frame."),
                 quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bar."),
@@ -239,9 +243,12 @@ def predict_moe(input: Path = typer.Argument(..., help="A run folder with nbp2d.
     2D states X: E[Y|X] and samples for each."""
     from . import jobs as jobs_mod
     if input.is_dir():
-        from .moe_job import MoeRunConfig, run_predict_moe
+        from .moe_job import MoeRunConfig, model_predict_config, run_predict_moe
         from .runner import check_jobs, use_backend
-        cfg = MoeRunConfig(poses_2d=poses_2d, per_pose=per_pose, seed=seed)
+        if ground_weight is None:
+            ground_weight = model_predict_config(model).ground_weight
+        cfg = MoeRunConfig(poses_2d=poses_2d, per_pose=per_pose, seed=seed,
+                           ground_weight=ground_weight)
         check_jobs(jobs)
         with use_backend(backend, scheduler):
             r = run_predict_moe(input, model, cfg, jobs, force, not quiet)

@@ -1,5 +1,6 @@
 """A small `infer` run through the CLI on a short rendered clip: every artifact, the
 stage caching, and `eval --json`."""
+import dataclasses
 import json
 
 import h5py
@@ -87,3 +88,23 @@ def test_infer_then_eval_through_the_cli(tmp_path):
         # a tiny model on 5 frames: not accurate (accuracy is `make bench`'s), but a
         # person-shaped pose near the right place, not garbage
         assert res[k]["rel_mm"] < 500 and res[k]["mean_mm"] < 2000, res[k]
+    # predict.ground_weight reaches the MoE's depth solve: the model's own weight (< 0)
+    # gives the run's poses; another weight moves the roots, not the pose shapes
+    import shutil
+    from monopose_cli.moe_job import MoeRunConfig, run_predict_moe
+    model = tmp_path / "models" / "walking_noisy2d.h5"
+    base = MoeRunConfig(poses_2d=3, per_pose=2)
+    with h5py.File(run / "moe.h5") as f:
+        ours = f["expected"][()]
+    roots = {}
+    for w in (-1.0, 0.0, 100.0):
+        other = tmp_path / f"run_w{w}"
+        shutil.copytree(run, other)
+        run_predict_moe(other, model, dataclasses.replace(base, ground_weight=w), jobs=1,
+                        force=True, progress=False)
+        with h5py.File(other / "moe.h5") as f:
+            Y = f["expected"][()]
+        np.testing.assert_allclose(Y[:, 3:], ours[:, 3:], atol=1e-9)   # same shapes
+        roots[w] = Y[:, :3]
+    np.testing.assert_allclose(roots[-1.0], ours[:, :3], atol=1e-9)
+    assert np.abs(roots[100.0] - roots[0.0]).max() > 0.01                 # metres
