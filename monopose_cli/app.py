@@ -243,12 +243,10 @@ def predict_moe(input: Path = typer.Argument(..., help="A run folder with nbp2d.
     2D states X: E[Y|X] and samples for each."""
     from . import jobs as jobs_mod
     if input.is_dir():
-        from .moe_job import MoeRunConfig, model_predict_config, run_predict_moe
+        from .moe_job import MoeRunConfig, run_predict_moe
         from .runner import check_jobs, use_backend
-        if ground_weight is None:
-            ground_weight = model_predict_config(model).ground_weight
         cfg = MoeRunConfig(poses_2d=poses_2d, per_pose=per_pose, seed=seed,
-                           ground_weight=ground_weight)
+                           ground_weight=ground_weight)     # None: the model's action's
         check_jobs(jobs)
         with use_backend(backend, scheduler):
             r = run_predict_moe(input, model, cfg, jobs, force, not quiet)

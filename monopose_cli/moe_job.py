@@ -60,12 +60,10 @@ def read_nbp2d(run_dir: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray,
     return out + (artifacts.file_hash(path),)       # its content: any change re-runs this
 
 
-def model_predict_config(model_path: Path) -> MoeRunConfig:
-    """The ``[predict]`` settings of the config of the action a model was trained for
-    (the defaults for a model that names no known action)."""
+def action_predict_config(action: str | None) -> MoeRunConfig:
+    """The ``[predict]`` settings of an action's config (the defaults for no known
+    action)."""
     from .config import ACTIONS, load_config
-    _, model_cfg = artifacts.load_predictor(model_path)
-    action = model_cfg.get("action")
     return load_config(action).predict if action in ACTIONS else MoeRunConfig()
 
 
@@ -79,6 +77,9 @@ def run_predict_moe(run_dir: Path, model_path: Path, config: MoeRunConfig, jobs:
     X_map, states, weights, joint, nbp_hash = read_nbp2d(run_dir)
     check_frame_count(run_dir / "nbp2d.h5", len(X_map), info)
     predictor, model_cfg = artifacts.load_predictor(model_path)
+    if config.ground_weight is None:     # the model's action config says
+        config = dataclasses.replace(
+            config, ground_weight=action_predict_config(model_cfg.get("action")).ground_weight)
     if config.ground_weight >= 0:
         predictor.ground_weight = config.ground_weight
     cfg = {"predict_moe": dataclasses.asdict(config), "model_action": model_cfg.get("action")}

@@ -384,9 +384,10 @@ class BeliefSampling:
     poses_2d: int = 10        # 2D poses per frame: the most likely and draws from the beliefs
     per_pose: int = 5         # samples of p(Y | X) per 2D pose (and per mirrored reading)
     mirror: bool = True       # also the left/right-exchanged reading of every 2D pose
-    ground_weight: float = -1.0  # the feet-on-the-ground equation of the depth solve
-                              # (solve_root_position) at prediction; < 0: the model's own
-                              # (train-moe's moe.ground_weight)
+    ground_weight: float | None = -1.0  # the feet-on-the-ground equation of the depth
+                              # solve (solve_root_position) at prediction; < 0: the model's
+                              # own (train-moe's moe.ground_weight); None: the [predict]
+                              # setting of the config of the model's action
     seed: int = 0
 
     @property
