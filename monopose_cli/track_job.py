@@ -311,14 +311,15 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     res, smoothed, path = combined_track(scene, proposals, temporal, samples, expected,
                                          config, chamfer_config)
     radius_scale, measured = chamfer_config.radius_scale, float("nan")
+    person_feats = [f for f, p in zip(feats, person) if p]
     for _ in range(config.width_passes if config.fit_width else 0):
         # the person's width measured at this track; when it differs from the radii
         # used by more than track.width_tolerance, the whole combination again with
         # the body's radii times it (stages.body_width; a track with too narrow radii
         # comes too near, which makes the person measure a little narrower, so a
         # second measurement can still move)
-        measured, _ = body_width.estimate_radius_scale(
-            res.pose[person], camera, [f for f, p in zip(feats, person) if p], chamfer_config)
+        measured, _ = body_width.estimate_radius_scale(res.pose[person], camera,
+                                                       person_feats, chamfer_config)
         if abs(measured / radius_scale - 1) <= config.width_tolerance:
             break
         radius_scale = measured

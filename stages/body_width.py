@@ -18,6 +18,8 @@ silhouette term only one too wide, so with imperfect poses their sum leans wide.
 """
 from __future__ import annotations
 
+import dataclasses
+
 import numpy as np
 
 from . import chamfer
@@ -47,13 +49,14 @@ def edge_costs(Y: np.ndarray, camera: Camera, feats: list[chamfer.ChamferFeature
     out = np.zeros((len(Y), len(scales)))
     ends, radii, depth = chamfer.projected_parts(np.atleast_2d(Y), camera)   # (T, P, ...)
     S = len(scales)
+    no_samples = np.zeros((0, 2))      # the coverage term is not wanted: skip its work
     for t, f in enumerate(feats):      # one frame's S widths in one vectorised pass
         d = chamfer.part_distances(np.repeat(ends[t][None], S, 0),
-                                   scales[:, None, None] * radii[t][None], f, config,
+                                   scales[:, None, None] * radii[t][None],
+                                   dataclasses.replace(f, fg_points=no_samples), config,
                                    depth=np.repeat(depth[t][None], S, 0),
                                    dtype=np.float32)
-        cost = np.sum(d.edge * d.visible, axis=1) / np.maximum(d.visible.sum(axis=1), 1)
-        out[t] = np.where(d.bad, config.truncate_px, cost)
+        out[t] = np.where(d.bad, config.truncate_px, chamfer.edge_term(d))
     return out
 
 

@@ -569,9 +569,14 @@ def chamfer_costs(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
     N = len(d.bad)
     costs = {"silhouette": d.silhouette.mean(axis=1),
              "coverage": d.coverage.mean(axis=1) if d.coverage.shape[1] else np.zeros(N),
-             "edge": np.sum(d.edge * d.visible, axis=1)
-             / np.maximum(d.visible.sum(axis=1), 1)}
+             "edge": edge_term(d)}
     return {k: np.where(d.bad, config.truncate_px, v) for k, v in costs.items()}
+
+
+def edge_term(d: PointDistances) -> np.ndarray:
+    """D_edge (N,): the mean distance (px) of the visible outline points to image edges
+    (occluded ones left out of each pose's mean)."""
+    return np.sum(d.edge * d.visible, axis=1) / np.maximum(d.visible.sum(axis=1), 1)
 
 
 def weighted_cost(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
