@@ -26,8 +26,9 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from stages import body_width, chamfer, fit2d, limbs3d, track3d
+from stages import body_width, chamfer, fit2d, limbs3d, person_region, track3d
 from stages.body.skeleton import MARKER_NAMES, forward_kinematics
+from stages.body.state2d import endpoints_from_states
 from stages.errors import InputError
 from stages.features import compute_features
 
@@ -48,22 +49,39 @@ class FeatureTask:
     background: np.ndarray
     config: chamfer.ChamferConfig
     seed: int
+    axes: np.ndarray | None = None     # (T, 10, 2, 2) the 2D stage's part axes (px): with
+                                       # chamfer.person_margin > 0 the foreground is cut
+                                       # to that person (stages.person_region)
 
     def __call__(self, frames: list[int]) -> list[chamfer.ChamferFeatures]:
         out = []
+        cut = self.axes is not None and self.config.person_margin > 0
+        heights = person_region.person_heights(self.axes) if cut else None
         for t, img in zip(frames, read_frames(self.video, frames)):
             f = compute_features(img, self.background)
+            region = None
+            if cut:
+                near = person_region.neighbour_frames(t, len(self.axes), REGION_FRAMES)
+                region = person_region.body_regions(img.shape[:2], self.axes[near],
+                                                    heights[t], self.config.person_margin)
             out.append(chamfer.chamfer_features(f.fg, f.edges, self.config,
-                                                frame_rng(self.seed, t)))
+                                                frame_rng(self.seed, t), region))
         return out
+
+
+#: The person's 2D region of a frame is drawn from the 2D poses of this many frames
+#: before and after it too (one frame's misplaced limb does not cut the person).
+REGION_FRAMES = 2
 
 
 def frame_features(video: Path, background: np.ndarray, n_frames: int,
                    config: chamfer.ChamferConfig, seed: int, jobs: int,
-                   progress: bool) -> list[chamfer.ChamferFeatures]:
-    """:class:`stages.chamfer.ChamferFeatures` of every frame, in parallel chunks."""
+                   progress: bool, axes: np.ndarray | None = None
+                   ) -> list[chamfer.ChamferFeatures]:
+    """:class:`stages.chamfer.ChamferFeatures` of every frame, in parallel chunks
+    (``axes``: the 2D stage's part axes (T, 10, 2, 2), see :class:`FeatureTask`)."""
     chunks = chunks_of(range(n_frames), 16)
-    results = map_tasks(FeatureTask(video, background, config, seed),
+    results = map_tasks(FeatureTask(video, background, config, seed, axes),
                         [(c,) for c in chunks], jobs, progress, "track: features",
                         [len(c) for c in chunks])
     return [f for res in results for f in res]
@@ -265,6 +283,16 @@ def read_person(run_dir: Path, n_frames: int) -> np.ndarray:
     return np.ones(n_frames, bool)
 
 
+def read_axes2d(run_dir: Path, n_frames: int) -> np.ndarray | None:
+    """The part axes (T, 10, 2, 2) px of nbp2d.h5's most likely 2D poses (None when
+    it has none for every frame)."""
+    with h5py.File(Path(run_dir) / "nbp2d.h5", "r") as f:
+        if "map/X" not in f or len(f["map/X"]) != n_frames:
+            return None
+        X = f["map/X"][()].astype(float)
+    return endpoints_from_states(X) if np.isfinite(X).all() else None
+
+
 def read_moe(run_dir: Path) -> tuple[np.ndarray, np.ndarray, str]:
     """The expected poses (T, 47), proposal samples (T, S, 47) and hash of RUN/moe.h5."""
     path = Path(run_dir) / "moe.h5"
@@ -298,7 +326,7 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     if out.exists() and not force:
         print(f"{out}: made with another config or inputs; recomputing", file=sys.stderr)
     feats = frame_features(video, background, info.n_frames, chamfer_config, config.seed,
-                           jobs, progress)
+                           jobs, progress, read_axes2d(run_dir, len(expected)))
     stance = None
     if config.ground_sigma_m > 0 or config.balance_m > 0:
         predictor, _ = artifacts.load_predictor(model_path)

@@ -29,6 +29,7 @@ import numpy as np
 
 from .body.camera import Camera
 from .body.skeleton import PART_RADII, forward_kinematics, part_endpoints
+from .person_region import person_foreground
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,10 @@ class ChamferConfig:
     across: int = 3                # interior sample points across each part
     radius_scale: float = 1.0      # the body's radii (skeleton.PART_RADII) times this: the
                                    # person's width (track.fit_width estimates it)
+    person_margin: float = 0.3     # > 0: the foreground cut to the person found in 2D (the
+                                   # components touching its parts, within this many 2D
+                                   # heights of them; stages.person_region; track only;
+                                   # chosen on the train renders); 0: all of it
 
 
 @dataclass(frozen=True)
@@ -72,7 +77,8 @@ class ChamferFeatures:
 
 
 def chamfer_features(fg: np.ndarray, edges: np.ndarray, config: ChamferConfig,
-                     rng: np.random.Generator) -> ChamferFeatures:
+                     rng: np.random.Generator,
+                     region: tuple[np.ndarray, np.ndarray] | None = None) -> ChamferFeatures:
     """Distance maps of one frame from its foreground probability and edge map.
 
     Parameters
@@ -82,8 +88,14 @@ def chamfer_features(fg: np.ndarray, edges: np.ndarray, config: ChamferConfig,
     edges : ndarray of shape (H, W), bool
         The frame's Canny edges (:func:`stages.features.canny_edges`); those farther than
         ``config.edge_band_px`` from the foreground are left out.
+    region : (core, wide), bool arrays of shape (H, W), optional
+        The person's 2D body (:func:`stages.person_region.body_regions`): the foreground
+        is cut to the components touching ``core``, within ``wide``
+        (:func:`stages.person_region.person_foreground`).
     """
     mask = (np.asarray(fg) > config.fg_threshold)
+    if region is not None:
+        mask = person_foreground(mask, *region)
     if mask.any():
         fg_dist = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, 3)
     else:

@@ -1,0 +1,79 @@
+"""The person's own foreground: the 3D tracker's Chamfer likelihood (§6) explains the
+silhouette of *one* person, but background subtraction also finds whatever else moves
+or changed in the scene (another person walking by, a moved object, a light switched
+on). The coverage term asks the body to explain every foreground pixel it samples, so
+such pixels pull the tracked body toward them (nearer, to grow, or aside).
+
+Here the foreground is cut to the person found by the 2D stage: the connected
+foreground components that touch the 2D body (its part axes, drawn as thick lines,
+over a few neighbouring frames so that one frame's misplaced limb does not cut the
+person), and of those only the pixels within a margin of the 2D body (a passer-by
+whose silhouette merges with the person's is cut at that margin).
+
+Pure numpy/OpenCV; sizes in pixels, the margin relative to the person's 2D height.
+"""
+from __future__ import annotations
+
+import cv2
+import numpy as np
+
+
+def person_heights(ends: np.ndarray) -> np.ndarray:
+    """The 2D body's height (px) per frame: the vertical extent of its part axes,
+    floored at half the video's median (a frame whose 2D pose collapsed still gets a
+    usable margin). ``ends`` (T, P, 2, 2) -> (T,); NaN-free input assumed."""
+    y = ends[..., 1].reshape(len(ends), -1)
+    h = y.max(axis=1) - y.min(axis=1)
+    return np.maximum(h, 0.5 * np.median(h))
+
+
+def draw_axes(shape: tuple[int, int], ends: np.ndarray, thickness: int) -> np.ndarray:
+    """A bool mask (H, W) with the part axes ``ends`` (..., 2, 2) (px) drawn as lines
+    ``thickness`` px wide (OpenCV's line rasteriser)."""
+    canvas = np.zeros(shape, np.uint8)
+    for (a, b) in ends.reshape(-1, 2, 2):
+        if np.all(np.isfinite(a)) and np.all(np.isfinite(b)):
+            cv2.line(canvas, tuple(int(round(v)) for v in a), tuple(int(round(v)) for v in b),
+                     1, max(int(thickness), 1))
+    return canvas > 0
+
+
+def body_regions(shape: tuple[int, int], ends: np.ndarray, height: float, margin: float
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The 2D body's core and its wider region, bool masks (H, W).
+
+    Parameters
+    ----------
+    shape : (H, W)
+    ends : ndarray of shape (F, P, 2, 2)
+        Part axes (px) of the frame and its neighbours.
+    height : float
+        The person's 2D height (px).
+    margin : float
+        The wide region's reach beyond the axes, in units of ``height``.
+
+    Returns
+    -------
+    core : the axes drawn 0.1 height wide
+    wide : the axes dilated by ``margin * height`` px
+    """
+    core = draw_axes(shape, ends, int(round(0.1 * height)))
+    r = max(int(round(margin * height)), 1)
+    kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+    wide = cv2.dilate(core.astype(np.uint8), kernel) > 0
+    return core, wide
+
+
+def person_foreground(mask: np.ndarray, core: np.ndarray, wide: np.ndarray) -> np.ndarray:
+    """The foreground ``mask`` (H, W) bool cut to the person: its connected components
+    (8-connected) that touch ``core``, within ``wide``."""
+    n, labels = cv2.connectedComponents(mask.astype(np.uint8), connectivity=8)
+    touching = np.zeros(n, bool)
+    touching[np.unique(labels[core & mask])] = True
+    touching[0] = False                                   # label 0: the background
+    return touching[labels] & wide
+
+
+def neighbour_frames(t: int, n_frames: int, reach: int) -> np.ndarray:
+    """Frames t - reach .. t + reach within the video."""
+    return np.arange(max(t - reach, 0), min(t + reach + 1, n_frames))
