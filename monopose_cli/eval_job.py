@@ -547,6 +547,9 @@ def evaluate_run(run_dir: Path | str, truth_path: Path | str, n_markers: int = 1
     stages = read_run(run_dir, truth)
     results, notes = stage_metrics(stages, truth)
     notes += add_image_errors(run_dir, stages, truth, results)
+    if "track" in results:      # the body width the tracker measured and used
+        from .track_job import read_radius_scale
+        results["track"].update(read_radius_scale(run_dir / STAGE_FILES["track"][0]))
     if not results:
         raise InputError(f"{truth.path}: has no markers2d, and nbp2d.h5 is the only stage "
                          f"in {run_dir}")
@@ -576,7 +579,8 @@ def evaluate_run(run_dir: Path | str, truth_path: Path | str, n_markers: int = 1
 
 def json_report(results: dict) -> dict:
     """The ``--json`` object: per evaluated stage its JSON_KEYS, and ``info``."""
-    out = {s: {k: results[s][k] for k in keys + ("image_px", "mirror_px") if k in results[s]}
+    extra = ("image_px", "mirror_px", "radius_scale", "measured_radius_scale")
+    out = {s: {k: results[s][k] for k in keys + extra if k in results[s]}
            for s, keys in JSON_KEYS.items() if s in results}
     out["info"] = results["info"]
     return out
@@ -595,6 +599,11 @@ def format_table(results: dict) -> str:
             r = results[s]
             px = f"{r['image_px']:9.1f}" if "image_px" in r else f"{'-':>9}"
             lines.append(f"{s:<8}{r['mean_mm']:9.1f}{r['rel_mm']:9.1f}{r['pa_mm']:9.1f}{px}")
+    if "radius_scale" in results.get("track", {}):
+        r = results["track"]
+        measured = (f"measured {r['measured_radius_scale']:.2f} x the model's, "
+                    if "measured_radius_scale" in r else "")
+        lines.append(f"{'':<8}body width: {measured}tracked with {r['radius_scale']:.2f}")
     if "nbp2d" in results:
         r = results["nbp2d"]
         lines.append(f"{'nbp2d':<8}{r['mean_px']:9.1f} px (2D, map/markers2d; "

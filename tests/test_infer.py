@@ -88,6 +88,13 @@ def test_infer_then_eval_through_the_cli(tmp_path):
         # a tiny model on 5 frames: not accurate (accuracy is `make bench`'s), but a
         # person-shaped pose near the right place, not garbage
         assert res[k]["rel_mm"] < 500 and res[k]["mean_mm"] < 2000, res[k]
+    # and the body width the tracker measured and used, as in track.h5
+    with h5py.File(run / "track.h5") as f:
+        assert res["track"]["radius_scale"] == f.attrs["radius_scale"]
+        assert res["track"]["measured_radius_scale"] == f.attrs["measured_radius_scale"]
+    r = runner.invoke(app, ["eval", str(run), "--truth", str(seq / "truth.h5"), "--no-figures"])
+    assert f"body width: measured {res['track']['measured_radius_scale']:.2f} x the " \
+           f"model's, tracked with {res['track']['radius_scale']:.2f}" in r.output
     # predict.ground_weight reaches the MoE's depth solve: the model's own weight (< 0)
     # gives the run's poses; another weight moves the roots, not the pose shapes
     import shutil
