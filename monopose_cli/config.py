@@ -231,6 +231,8 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
          "must be >= 1"),
         (0.2 <= cfg.chamfer.radius_scale <= 5, "chamfer.radius_scale",
          "must be within 0.2..5 (the body's radii times this)"),
+        (cfg.chamfer.person_margin >= 0, "chamfer.person_margin",
+         "must be >= 0 (0: the whole foreground)"),
     ]
     for ok, key, msg in checks:
         if not ok:

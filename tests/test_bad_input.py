@@ -133,6 +133,7 @@ def fx(tmp_path_factory):
     (d / "unknown_key.toml").write_text("[track]\nn_particle = 100\n")
     (d / "out_of_range.toml").write_text("[track]\nn_particles = 1\n")
     (d / "zero_width.toml").write_text("[chamfer]\nradius_scale = 0.0\n")
+    (d / "negative_margin.toml").write_text("[chamfer]\nperson_margin = -0.1\n")
     return d
 
 
@@ -208,6 +209,9 @@ CASES = [
      ["{d}/run_track/track.h5"]),
     ("config width out of range", "track {d}/run_track --model {d}/moe_model.h5 "
      "--config {d}/zero_width.toml", ["zero_width.toml", "chamfer.radius_scale"],
+     ["{d}/run_track/track.h5"]),
+    ("config margin out of range", "track {d}/run_track --model {d}/moe_model.h5 "
+     "--config {d}/negative_margin.toml", ["negative_margin.toml", "chamfer.person_margin"],
      ["{d}/run_track/track.h5"]),
     ("config out of range (infer)", "infer {seq}/video.avi --camera {seq}/camera.json "
      "--config {d}/out_of_range.toml --out {o}/run --models {o}/models --mocap "
