@@ -32,6 +32,7 @@ from stages.evaluate import error_summary, mirror_invariant_errors_2d
 
 from . import artifacts
 from .proposals_job import INPUTS_NAME, read_run_camera, read_run_inputs
+from .track_job import read_radius_scale
 
 #: The marker sets ``--markers`` accepts (only FORMATS.md's 15 markers).
 SUPPORTED_MARKERS = (15,)
@@ -548,7 +549,6 @@ def evaluate_run(run_dir: Path | str, truth_path: Path | str, n_markers: int = 1
     results, notes = stage_metrics(stages, truth)
     notes += add_image_errors(run_dir, stages, truth, results)
     if "track" in results:      # the body width the tracker measured and used
-        from .track_job import read_radius_scale
         results["track"].update(read_radius_scale(run_dir / STAGE_FILES["track"][0]))
     if not results:
         raise InputError(f"{truth.path}: has no markers2d, and nbp2d.h5 is the only stage "

@@ -30,11 +30,11 @@ def person_heights(ends: np.ndarray) -> np.ndarray:
 def draw_axes(shape: tuple[int, int], ends: np.ndarray, thickness: int) -> np.ndarray:
     """A bool mask (H, W) with the part axes ``ends`` (..., 2, 2) (px) drawn as lines
     ``thickness`` px wide (OpenCV's line rasteriser)."""
+    segments = ends.reshape(-1, 2, 2)
+    segments = segments[np.isfinite(segments).all(axis=(1, 2))]
     canvas = np.zeros(shape, np.uint8)
-    for (a, b) in ends.reshape(-1, 2, 2):
-        if np.all(np.isfinite(a)) and np.all(np.isfinite(b)):
-            cv2.line(canvas, tuple(int(round(v)) for v in a), tuple(int(round(v)) for v in b),
-                     1, max(int(thickness), 1))
+    cv2.polylines(canvas, list(np.round(segments).astype(np.int32)), False, 1,
+                  max(int(thickness), 1))
     return canvas > 0
 
 

@@ -84,7 +84,8 @@ class TrackConfig:
     outlier_scale: float = 10.0     # its standard deviations, in units of Sigma_T's
     refine_iter: int = 6            # LM iterations fitting each tracked pose to its image
                                     # (15 walking train renders: 6 and the former 10 give
-                                    # 955.6 and 953.0 mm summed; 6 tracks 11% faster)
+                                    # 955.6 and 953.0 mm summed; 6 tracks 9% faster,
+                                    # timed back to back)
     refine_sigma_px: float = 1.0    # the image residuals' scale in that fit
     refine_root_m: float = 1.0      # that fit's prior std (m) of the root around the track
     seed: int = 0
