@@ -188,20 +188,25 @@ def segment_distance(points: np.ndarray, ends: np.ndarray, radii: np.ndarray
     ndarray of shape (N, K, P): |q - closest axis point| - r(t).
     """
     # x and y apart (reductions over a last axis of length 2 are slow in numpy), and
-    # in place on the (N, K, P) arrays
+    # in place on the (N, K, P) arrays (two of them besides the result)
     ax, ay = ends[:, None, :, 0, 0], ends[:, None, :, 0, 1]            # (N, 1, P)
     dx, dy = ends[:, None, :, 1, 0] - ax, ends[:, None, :, 1, 1] - ay
     qx, qy = points[:, :, None, 0] - ax, points[:, :, None, 1] - ay    # (N, K, P)
-    t = (qx * dx + qy * dy) / np.maximum(dx * dx + dy * dy, 1e-9)
+    t = qx * dx                                                        # t = q.d / |d|^2
+    w = qy * dy
+    t += w
+    t /= np.maximum(dx * dx + dy * dy, 1e-9)
     np.clip(t, 0, 1, out=t)
-    qx -= t * dx                                                       # q - closest
-    qy -= t * dy
-    qx *= qx
-    qy *= qy
+    qx -= np.multiply(t, dx, out=w)                                    # q - closest
+    qy -= np.multiply(t, dy, out=w)
+    np.multiply(qx, qx, out=qx)
+    np.multiply(qy, qy, out=qy)
     qx += qy
     np.sqrt(qx, out=qx)
     r0 = radii[:, None, :, 0]
-    qx -= r0 + t * (radii[:, None, :, 1] - r0)                         # - r(t)
+    t *= radii[:, None, :, 1] - r0                                     # r(t) = r0 + t (r1 - r0)
+    t += r0
+    qx -= t                                                            # - r(t)
     return qx
 
 
@@ -209,11 +214,11 @@ def _lookup(image: np.ndarray, pts: np.ndarray, outside: float) -> np.ndarray:
     """Nearest-pixel values of ``image`` at points (..., 2) (pixel i centred at i, as
     :meth:`stages.body.camera.Camera.project`); ``outside`` off the image."""
     H, W = image.shape
-    x = np.floor(np.nan_to_num(pts[..., 0], nan=-2.0) + 0.5).astype(int)
-    y = np.floor(np.nan_to_num(pts[..., 1], nan=-2.0) + 0.5).astype(int)
-    ok = (x >= 0) & (x < W) & (y >= 0) & (y < H)
-    out = np.full(pts.shape[:-1], outside, np.float64)
-    out[ok] = image[y[ok], x[ok]]
+    x, y = np.floor(pts[..., 0] + 0.5), np.floor(pts[..., 1] + 0.5)
+    ok = (x >= 0) & (x < W) & (y >= 0) & (y < H)                      # False for NaN
+    x, y = np.where(ok, x, 0).astype(np.intp), np.where(ok, y, 0).astype(np.intp)
+    out = image[y, x].astype(np.float64)
+    out[~ok] = outside
     return out
 
 

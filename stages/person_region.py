@@ -59,9 +59,22 @@ def body_regions(shape: tuple[int, int], ends: np.ndarray, height: float, margin
     """
     core = draw_axes(shape, ends, int(round(0.1 * height)))
     r = max(int(round(margin * height)), 1)
+    return core, dilate_disc(core, r)
+
+
+def dilate_disc(mask: np.ndarray, r: int) -> np.ndarray:
+    """``mask`` (H, W) bool dilated by OpenCV's elliptic structuring element of radius
+    ``r`` px; only the mask's bounding box grown by ``r`` is worked on (nothing beyond
+    it can change), which makes a person-sized mask's dilation several times faster."""
+    ys, xs = np.nonzero(mask)
+    wide = np.zeros(mask.shape, bool)
+    if len(xs) == 0:
+        return wide
+    y0, y1 = max(ys.min() - r, 0), min(ys.max() + r + 1, mask.shape[0])
+    x0, x1 = max(xs.min() - r, 0), min(xs.max() + r + 1, mask.shape[1])
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-    wide = cv2.dilate(core.astype(np.uint8), kernel) > 0
-    return core, wide
+    wide[y0:y1, x0:x1] = cv2.dilate(mask[y0:y1, x0:x1].astype(np.uint8), kernel) > 0
+    return wide
 
 
 def person_foreground(mask: np.ndarray, core: np.ndarray, wide: np.ndarray) -> np.ndarray:

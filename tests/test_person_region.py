@@ -97,3 +97,20 @@ def test_a_distractor_no_longer_pulls_the_coverage_term(rendered):
     shifted[:3] += 0.3 * cam.R[0]
     w = lambda cf, Yq: chamfer.weighted_cost(Yq[None], cam, cf, cfg)[0]
     assert w(cut, Y) < w(cut, shifted)
+
+
+def test_dilating_the_bounding_box_only_equals_dilating_the_whole_frame():
+    # nothing farther than r from the mask changes, so the cropped dilation must give
+    # the whole frame's pixels exactly, masks at the borders and empty ones included
+    import cv2
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        H, W = rng.integers(5, 120, 2)
+        mask = np.zeros((H, W), bool)
+        for _ in range(rng.integers(0, 4)):
+            y, x = rng.integers(0, H), rng.integers(0, W)
+            mask[y:y + rng.integers(1, 25), x:x + rng.integers(1, 25)] = True
+        r = int(rng.integers(1, 50))
+        kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        want = cv2.dilate(mask.astype(np.uint8), kernel) > 0
+        np.testing.assert_array_equal(person_region.dilate_disc(mask, r), want)

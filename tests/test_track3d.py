@@ -445,6 +445,24 @@ def test_chamfer_maps_are_read_at_the_cameras_pixel_centres():
     assert cf.fg_dist[7, 12] == 0 and abs(cf.fg_dist[7, 14] - 2) < 0.1
 
 
+def test_chamfer_lookup_off_the_image_and_at_nan_against_a_per_point_reference():
+    # nearest-pixel reads, one point at a time: round half up, the outside value off
+    # the image (the last pixel's half-width still in) and at NaN or inf
+    rng = np.random.default_rng(3)
+    img = rng.random((6, 9)).astype(np.float32)
+    pts = np.concatenate([rng.uniform(-2, 11, (60, 2)),
+                          [[-0.5, 0.0], [-0.51, 0.0], [8.49, 5.49], [8.5, 0.0], [0.0, 5.5],
+                           [np.nan, 1.0], [1.0, np.nan], [np.inf, 1.0], [1.0, -np.inf]]])
+    want = []
+    for x, y in pts:
+        i, j = (int(np.floor(y + 0.5)), int(np.floor(x + 0.5))) if np.isfinite([x, y]).all() \
+            else (-1, -1)
+        want.append(float(img[i, j]) if 0 <= i < 6 and 0 <= j < 9 else 7.0)
+    got = chamfer._lookup(img, pts.reshape(3, -1, 2), 7.0)
+    assert got.dtype == np.float64 and got.shape == (3, 23)
+    np.testing.assert_array_equal(got.reshape(-1), want)
+
+
 def test_edges_away_from_the_foreground_are_left_out():
     # a person-shaped blob with its outline as edges, and a scene edge far from it:
     # with the band only the person's edges remain; without it both
