@@ -22,7 +22,7 @@ from background subtraction and the edges from Canny on the frame.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import cv2
 import numpy as np
@@ -63,17 +63,60 @@ class ChamferFeatures:
 
     Attributes
     ----------
-    fg_dist : ndarray of shape (H, W), float32
-        Distance (px) to the nearest foreground pixel (0 on the foreground).
-    edge_dist : ndarray of shape (H, W), float32
-        Distance (px) to the nearest image edge.
+    fg_dist : ndarray of shape (h, w), float32
+        Distance (px) to the nearest foreground pixel (0 on the foreground), over the
+        window of the image that starts at pixel ``origin``: the foreground and edges'
+        bounding box grown by :func:`window_margin` (beyond it every distance is
+        truncated, so the window reads as the whole image does; a 640 x 480 frame's
+        two maps take 2.4 MB, a person's window about a tenth of that).
+    edge_dist : ndarray of shape (h, w), float32
+        Distance (px) to the nearest image edge, over the same window.
     fg_points : ndarray of shape (K, 2)
-        A sample of foreground pixel positions (x, y); K may be 0.
+        A sample of foreground pixel positions (x, y) in the image; K may be 0.
+    origin : ndarray of shape (2,)
+        The window's first pixel (x0, y0) in the image.
+    shape : (H, W)
+        The image's size (() when not given).
     """
 
     fg_dist: np.ndarray
     edge_dist: np.ndarray
     fg_points: np.ndarray
+    origin: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    shape: tuple = ()
+
+    def local(self, pts: np.ndarray) -> np.ndarray:
+        """Image points (..., 2) in the maps' window (exact: the origin is whole
+        pixels)."""
+        return pts - self.origin if self.origin.any() else pts
+
+    def full(self, which: str, fill: float) -> np.ndarray:
+        """The map ``which`` ("fg_dist" or "edge_dist") over the whole image (H, W),
+        ``fill`` outside the window (for figures and tests)."""
+        window = getattr(self, which)
+        out = np.full(self.shape or window.shape, fill, np.float32)
+        x0, y0 = self.origin.astype(int)
+        out[y0:y0 + window.shape[0], x0:x0 + window.shape[1]] = window
+        return out
+
+
+def window_margin(truncate_px: float) -> int:
+    """How far (px) beyond the foreground and edges the distance maps must reach: any
+    pixel farther has a distance above ``truncate_px`` (OpenCV's 3 x 3 DIST_L2 is at
+    least 0.955 of the Euclidean distance), read as the truncation anyway, and a
+    bilinear read needs one more pixel."""
+    return int(np.ceil(truncate_px / 0.95)) + 2
+
+
+def _window(mask: np.ndarray, margin: int) -> tuple[slice, slice]:
+    """The rows and columns of ``mask``'s (H, W) bounding box grown by ``margin``
+    (one pixel at the origin when the mask is empty)."""
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return slice(0, 1), slice(0, 1)
+    H, W = mask.shape
+    return (slice(max(ys.min() - margin, 0), min(ys.max() + margin + 1, H)),
+            slice(max(xs.min() - margin, 0), min(xs.max() + margin + 1, W)))
 
 
 def chamfer_features(fg: np.ndarray, edges: np.ndarray, config: ChamferConfig,
@@ -111,7 +154,10 @@ def chamfer_features(fg: np.ndarray, edges: np.ndarray, config: ChamferConfig,
     k = min(config.coverage_points, len(xs))
     pick = rng.choice(len(xs), size=k, replace=False) if k else np.zeros(0, int)
     pts = np.stack([xs[pick], ys[pick]], axis=-1).astype(float)   # pixel centres (OpenCV)
-    return ChamferFeatures(fg_dist.astype(np.float32), edge_dist, pts)
+    rows, cols = _window(mask | edges, window_margin(config.truncate_px))
+    return ChamferFeatures(fg_dist[rows, cols].astype(np.float32),
+                           edge_dist[rows, cols].astype(np.float32), pts,
+                           np.array([cols.start, rows.start], float), mask.shape)
 
 
 # ------------------------------------------------------------------ projection
@@ -374,8 +420,8 @@ def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures,
     else:
         cov, coverage_part = np.zeros((N, 0)), np.zeros((N, 0), int)
     return PointDistances(
-        silhouette=np.minimum(lookup(feats.fg_dist, inner, tau), tau),
-        edge=np.minimum(lookup(feats.edge_dist, outline, tau), tau),
+        silhouette=np.minimum(lookup(feats.fg_dist, feats.local(inner), tau), tau),
+        edge=np.minimum(lookup(feats.edge_dist, feats.local(outline), tau), tau),
         visible=visible, coverage=cov, coverage_part=coverage_part,
         bad=~np.all(np.isfinite(ends), axis=(1, 2, 3)), points=samples)
 
@@ -528,8 +574,9 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
     dtheta = (theta_s - theta[:, None]) / eps                                  # (N, D, P, 6)
     # dr / d theta of each residual, in the order of _weighted_residuals
     tau, S_in, pts = config.truncate_px, config.across, d0.points
-    grad = np.concatenate([_bilinear_gradient(feats.fg_dist, pts[..., :S_in, :]),
-                           _bilinear_gradient(feats.edge_dist, pts[..., S_in:, :])], axis=3)
+    grad = np.concatenate([_bilinear_gradient(feats.fg_dist, feats.local(pts[..., :S_in, :])),
+                           _bilinear_gradient(feats.edge_dist, feats.local(pts[..., S_in:, :]))],
+                          axis=3)
     dp = _sample_point_derivatives(grad, ends, radii, config.along,
                                    sample_offsets(config))                      # (N,P,A,S,6)
     sil = dp[..., :S_in, :].reshape(N, -1, 6) * (

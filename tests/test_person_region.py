@@ -73,7 +73,7 @@ def test_a_distractor_no_longer_pulls_the_coverage_term(rendered):
     Y, cam, cf0 = rendered
     from stages import features, render
     from stages.body.skeleton import N_PARTS
-    mask = cf0.fg_dist == 0
+    mask = cf0.full("fg_dist", np.inf) == 0
     ys, xs = np.nonzero(mask)
     h = ys.max() - ys.min()
     fg = mask.astype(float)
@@ -91,7 +91,7 @@ def test_a_distractor_no_longer_pulls_the_coverage_term(rendered):
     cov = lambda cf, Yq: chamfer.chamfer_costs(Yq[None], cam, cf, cfg)["coverage"][0]
     assert cov(plain, Y) > 3 * cov(alone, Y) + 1.0
     assert abs(cov(cut, Y) - cov(alone, Y)) < 0.5
-    assert (cut.fg_dist == 0).sum() == mask.sum()
+    assert (cut.full("fg_dist", np.inf) == 0).sum() == mask.sum()
     # the pose moved 0.3 m along the camera's x axis (toward the distractor)
     shifted = Y.copy()
     shifted[:3] += 0.3 * cam.R[0]

@@ -473,9 +473,9 @@ def test_edges_away_from_the_foreground_are_left_out():
     edges[5:55, 60] = True                          # the scene's
     rng = np.random.default_rng(0)
     banded = chamfer.chamfer_features(fg, edges, chamfer.ChamferConfig(edge_band_px=3),
-                                      rng).edge_dist
+                                      rng).full("edge_dist", np.inf)
     plain = chamfer.chamfer_features(fg, edges, chamfer.ChamferConfig(edge_band_px=0),
-                                     rng).edge_dist
+                                     rng).full("edge_dist", np.inf)
     assert plain[30, 60] == 0 and banded[30, 60] > 25
     assert banded[30, 19] == banded[30, 30] == 0
     np.testing.assert_allclose(banded[:, :40], plain[:, :40], atol=1e-6)
