@@ -26,7 +26,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from stages import body_width, chamfer, fit2d, limbs3d, person_region, track3d
+from stages import (body_width, chamfer, fit2d, limbs3d, part_likelihood, person_region,
+                    track3d)
 from stages.body.skeleton import MARKER_NAMES, forward_kinematics
 from stages.body.state2d import endpoints_from_states
 from stages.errors import InputError
@@ -149,6 +150,19 @@ def frame_log_likelihood(Y: np.ndarray, camera, feats: chamfer.ChamferFeatures,
     return ll
 
 
+def limb_log_likelihood(Y: np.ndarray, parts: tuple, camera, feats: chamfer.ChamferFeatures,
+                        chamfer_config: chamfer.ChamferConfig,
+                        stance: track3d.Stance | None) -> np.ndarray:
+    """:func:`frame_log_likelihood` of poses Y (n, 47) that differ from Y[0] only in the
+    parts ``parts`` (one limb's configurations; :mod:`stages.part_likelihood`)."""
+    pts = forward_kinematics(Y).points
+    ll = part_likelihood.changed_parts_log_likelihood(Y, parts, camera, feats,
+                                                      chamfer_config, pts)
+    if stance is not None:
+        ll = ll + track3d.stance_log_prior(Y, stance, pts)
+    return ll
+
+
 @dataclass
 class ReseatTask:
     """Re-seat the limbs of a chunk of frames' poses on their frames (runs in a worker)."""
@@ -162,7 +176,7 @@ class ReseatTask:
     def __call__(self, poses: np.ndarray, feats: list) -> np.ndarray:
         """poses (n, 47) of n frames -> (n, 47)."""
         return np.stack([limbs3d.reseat_limbs(
-            Y, self.library, partial(frame_log_likelihood, camera=self.camera, feats=f,
+            Y, self.library, partial(limb_log_likelihood, camera=self.camera, feats=f,
                                      chamfer_config=self.chamfer_config, stance=self.stance),
             self.sweeps) for Y, f in zip(poses, feats)])
 

@@ -256,11 +256,17 @@ def segment_distance(points: np.ndarray, ends: np.ndarray, radii: np.ndarray
     return qx
 
 
-def _lookup(image: np.ndarray, pts: np.ndarray, outside: float) -> np.ndarray:
+def _lookup(image: np.ndarray, pts: np.ndarray, outside: float,
+            origin: np.ndarray | None = None) -> np.ndarray:
     """Nearest-pixel values of ``image`` at points (..., 2) (pixel i centred at i, as
-    :meth:`stages.body.camera.Camera.project`); ``outside`` off the image."""
+    :meth:`stages.body.camera.Camera.project`); ``outside`` off the image. ``origin``
+    (x0, y0): the image pixel where ``image`` starts (a window of the frame,
+    :class:`ChamferFeatures`); the points are in the frame's pixels."""
     H, W = image.shape
     x, y = np.floor(pts[..., 0] + 0.5), np.floor(pts[..., 1] + 0.5)
+    if origin is not None and origin.any():
+        x -= origin[0]                                    # whole pixels: exact
+        y -= origin[1]
     ok = (x >= 0) & (x < W) & (y >= 0) & (y < H)                      # False for NaN
     x, y = np.where(ok, x, 0).astype(np.intp), np.where(ok, y, 0).astype(np.intp)
     out = image[y, x].astype(np.float64)
@@ -268,8 +274,12 @@ def _lookup(image: np.ndarray, pts: np.ndarray, outside: float) -> np.ndarray:
     return out
 
 
+#: A part hides another's outline point only when it is this much nearer (m).
+OCCLUSION_MARGIN_M = 0.02
+
+
 def outline_visibility(points: np.ndarray, ends: np.ndarray, radii: np.ndarray,
-                       depth: np.ndarray, margin_m: float = 0.02) -> np.ndarray:
+                       depth: np.ndarray, margin_m: float = OCCLUSION_MARGIN_M) -> np.ndarray:
     """Which outline points are not hidden by a part nearer to the camera.
 
     Parameters
@@ -306,10 +316,13 @@ def _bilinear_corners(image: np.ndarray, pts: np.ndarray):
             image[y0 + 1, x0 + 1])
 
 
-def _bilinear(image: np.ndarray, pts: np.ndarray, outside: float) -> np.ndarray:
+def _bilinear(image: np.ndarray, pts: np.ndarray, outside: float,
+              origin: np.ndarray | None = None) -> np.ndarray:
     """Bilinear values of ``image`` at points (..., 2) (pixel i centred at i), so the
     residuals of :func:`chamfer_residuals` are smooth in the pose; ``outside`` off the
-    image."""
+    image; ``origin`` as for :func:`_lookup`."""
+    if origin is not None and origin.any():
+        pts = pts - origin
     ok, fx, fy, v00, v10, v01, v11 = _bilinear_corners(image, pts)
     v = (v00 * (1 - fx) * (1 - fy) + v10 * fx * (1 - fy)
          + v01 * (1 - fx) * fy + v11 * fx * fy)
@@ -361,8 +374,9 @@ def sample_offsets(config: ChamferConfig) -> np.ndarray:
 def point_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
                     config: ChamferConfig, lookup=_lookup,
                     points: np.ndarray | None = None, dtype=np.float64) -> PointDistances:
-    """Every sample point's truncated distance for poses Y (N, 47); ``lookup`` reads
-    the distance maps (nearest pixel, or :func:`_bilinear` for smooth residuals);
+    """Every sample point's truncated distance for poses Y (N, 47); ``lookup(map,
+    points, outside, origin)`` reads the distance maps (nearest pixel, or
+    :func:`_bilinear` for smooth residuals);
     ``points``: Y's forward-kinematics points, if at hand; ``dtype``: of the
     point-to-part distances (see :func:`part_distances`)."""
     ends, radii, depth = projected_parts(np.atleast_2d(Y), camera, points,
@@ -420,8 +434,8 @@ def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures,
     else:
         cov, coverage_part = np.zeros((N, 0)), np.zeros((N, 0), int)
     return PointDistances(
-        silhouette=np.minimum(lookup(feats.fg_dist, feats.local(inner), tau), tau),
-        edge=np.minimum(lookup(feats.edge_dist, feats.local(outline), tau), tau),
+        silhouette=np.minimum(lookup(feats.fg_dist, inner, tau, feats.origin), tau),
+        edge=np.minimum(lookup(feats.edge_dist, outline, tau, feats.origin), tau),
         visible=visible, coverage=cov, coverage_part=coverage_part,
         bad=~np.all(np.isfinite(ends), axis=(1, 2, 3)), points=samples)
 

@@ -24,8 +24,8 @@ from typing import Callable
 import numpy as np
 
 from .ascent import block_ascent
-from .body.skeleton import MARKER_INDEX, Y_DIM, forward_kinematics, mirror_pose, rest_pose, \
-    theta_slice
+from .body.skeleton import (MARKER_INDEX, PART_NAMES, Y_DIM, forward_kinematics, mirror_pose,
+                            rest_pose, theta_slice)
 
 #: The four limbs: their two joints (root first) and the markers of their two distal ends.
 LIMBS = {
@@ -34,6 +34,15 @@ LIMBS = {
     "left_leg": (("left_hip", "left_knee"), ("left_knee", "left_ankle")),
     "right_leg": (("right_hip", "right_knee"), ("right_knee", "right_ankle")),
 }
+
+
+#: The parts (indices into PART_NAMES) that a limb's two joints move: upper and lower.
+LIMB_PARTS = {limb: tuple(PART_NAMES.index(f"{side}_{seg}") for seg in segments)
+              for limb, side, segments in (
+                  ("left_arm", "left", ("upper_arm", "lower_arm")),
+                  ("right_arm", "right", ("upper_arm", "lower_arm")),
+                  ("left_leg", "left", ("thigh", "shin")),
+                  ("right_leg", "right", ("thigh", "shin")))}
 
 
 def limb_columns(limb: str) -> np.ndarray:
@@ -78,7 +87,7 @@ def limb_library(poses: np.ndarray, size: int, seed: int = 0) -> dict[str, np.nd
 
 
 def reseat_limbs(Y: np.ndarray, library: dict[str, np.ndarray],
-                 log_likelihood: Callable[[np.ndarray], np.ndarray],
+                 log_likelihood: Callable[[np.ndarray, tuple], np.ndarray],
                  sweeps: int = 2) -> np.ndarray:
     """Block coordinate ascent of a frame's likelihood over the limbs' configurations.
 
@@ -87,8 +96,10 @@ def reseat_limbs(Y: np.ndarray, library: dict[str, np.ndarray],
     Y : ndarray of shape (47,)
         The pose to start from (world).
     library : :func:`limb_library`
-    log_likelihood : callable ``(n, 47) -> (n,)``
-        The frame's log phi(I | Y) (and any pose prior).
+    log_likelihood : callable ``(Y (n, 47), parts) -> (n,)``
+        The frame's log phi(I | Y) (and any pose prior) of candidates that differ from
+        Y[0] only in the parts ``parts`` (:data:`LIMB_PARTS` of the limb tried), which
+        it may use to score only those (:mod:`stages.part_likelihood`) or ignore.
     sweeps : int
         Passes over the four limbs.
 
@@ -107,7 +118,7 @@ def reseat_limbs(Y: np.ndarray, library: dict[str, np.ndarray],
         nonlocal y
         cand = np.repeat(y[None], len(library[limb]) + 1, axis=0)
         cand[1:, limb_columns(limb)] = library[limb]                # row 0: as it is
-        best = int(np.argmax(log_likelihood(cand)))
+        best = int(np.argmax(log_likelihood(cand, LIMB_PARTS[limb])))
         y = cand[best]
         return best > 0
 

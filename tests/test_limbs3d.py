@@ -50,7 +50,7 @@ def test_block_ascent_finds_the_brute_force_best_of_independent_limbs():
     targets = {m: rng.normal(0, 0.3, 3) + forward_kinematics(start[None]).markers[0,
                MARKER_INDEX[m]] for m in ends}
 
-    def log_lik(Y: np.ndarray) -> np.ndarray:
+    def log_lik(Y: np.ndarray, parts=None) -> np.ndarray:
         M = forward_kinematics(Y).markers
         return -sum(np.sum((M[:, MARKER_INDEX[m]] - targets[m]) ** 2, axis=1) for m in ends)
 
@@ -67,7 +67,7 @@ def test_block_ascent_finds_the_brute_force_best_of_independent_limbs():
     # from the optimum nothing moves: the first sweep tries each limb once, the second
     # tries none (no limb changed since)
     calls = []
-    again = limbs3d.reseat_limbs(got, library, lambda Y: calls.append(1) or log_lik(Y),
+    again = limbs3d.reseat_limbs(got, library, lambda Y, parts: calls.append(1) or log_lik(Y),
                                  sweeps=2)
     np.testing.assert_array_equal(again, got)
     assert len(calls) == 4
@@ -89,7 +89,7 @@ def test_a_misplaced_arm_is_reseated_on_the_rendered_frame(rendered):
     assert moved > 0.4                                  # the hand 40 cm and more away
     library = {"right_arm": np.vstack([arms, Y[cols]])}
 
-    def log_lik(P: np.ndarray) -> np.ndarray:
+    def log_lik(P: np.ndarray, parts) -> np.ndarray:
         return chamfer.log_likelihood(P, cam, cf)
 
     got = limbs3d.reseat_limbs(start, library, log_lik, sweeps=1)

@@ -461,6 +461,14 @@ def test_chamfer_lookup_off_the_image_and_at_nan_against_a_per_point_reference()
     got = chamfer._lookup(img, pts.reshape(3, -1, 2), 7.0)
     assert got.dtype == np.float64 and got.shape == (3, 23)
     np.testing.assert_array_equal(got.reshape(-1), want)
+    # a window of the image starting at pixel (x0, y0) = (2, 1), read in the frame's
+    # pixels: the same values inside it, the outside value beyond it
+    win = chamfer._lookup(img[1:5, 2:8], pts, 7.0, np.array([2.0, 1.0]))
+    i, j = np.floor(pts[:, 1] + 0.5), np.floor(pts[:, 0] + 0.5)
+    inside = (i >= 1) & (i < 5) & (j >= 2) & (j < 8)
+    assert inside.sum() > 5
+    np.testing.assert_array_equal(win[inside], np.asarray(want)[inside])
+    assert np.all(win[~inside] == 7.0)
 
 
 def test_edges_away_from_the_foreground_are_left_out():
