@@ -65,6 +65,15 @@ def estimate_background(frames: np.ndarray, max_frames: int = 25,
 
 
 # ------------------------------------------------------------------ foreground
+def _channel_sum(x: np.ndarray) -> np.ndarray:
+    """x[..., 0] + x[..., 1] + x[..., 2] of an (H, W, 3) image: ``x.sum(axis=2)``'s
+    values (the same order of additions), without numpy's slow reduction over a short
+    last axis."""
+    out = x[..., 0] + x[..., 1]
+    out += x[..., 2]
+    return out
+
+
 def _robust_sigma(x: np.ndarray, floor: float) -> float:
     """1.4826 * MAD of a (mostly background) difference image, at least ``floor``."""
     sub = x[::3, ::3].ravel()
@@ -138,8 +147,8 @@ def foreground_probability(frame: np.ndarray, background: np.ndarray,
     b = cv2.GaussianBlur(background, (0, 0), 1.0).astype(np.float32) + 1.0
     gain = np.median((f[::4, ::4] / b[::4, ::4]).reshape(-1, 3), axis=0)
     b = b * gain.clip(0.2, 5.0)
-    sf, sb = f.sum(axis=2), b.sum(axis=2)
-    chroma = np.abs(f / sf[..., None] - b / sb[..., None]).sum(axis=2)
+    sf, sb = _channel_sum(f), _channel_sum(b)
+    chroma = _channel_sum(np.abs(f / sf[..., None] - b / sb[..., None]))
     chroma *= np.minimum(sf, sb) / (np.minimum(sf, sb) + 60.0)   # dark -> unreliable
     rho = np.log(sf / sb)
     excess = np.maximum(rho - np.log(highlight_ratio), 0) + \

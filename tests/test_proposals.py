@@ -415,3 +415,15 @@ def test_cli_writes_artifact(small_seq):
         assert f["states"].shape == (3, 10, 100, 5) and f["states"].dtype == np.float32
         assert f["scores"].shape == (3, 10, 100) and f["done"][()].all()
         assert f.attrs["stage"] == "proposals" and "config_hash" in f.attrs
+
+
+def test_channel_sum_is_numpys_sum_over_the_colour_axis():
+    # foreground_probability's per-pixel sums of three channels: the values of
+    # x.sum(axis=2) exactly (float32 images of wide range, NaN-free)
+    from stages.features import _channel_sum
+    rng = np.random.default_rng(0)
+    for scale in (1.0, 255.0, 1e-3):
+        x = (rng.random((37, 53, 3)) * scale).astype(np.float32) + 1.0
+        np.testing.assert_array_equal(_channel_sum(x), x.sum(axis=2))
+    x = rng.normal(size=(5, 7, 3))
+    np.testing.assert_array_equal(_channel_sum(x), x.sum(axis=2))
