@@ -45,7 +45,8 @@ def test_poses_at_the_camera_read_the_truncation(rendered):
     Y[:3] = cam.centre
     cand = _limb_candidates(Y, "left_arm", 3, np.random.default_rng(1))
     cfg = chamfer.ChamferConfig()
-    got = part_likelihood.changed_parts_costs(cand, (2, 3), cam, cf, cfg)
-    want = chamfer.chamfer_costs(cand, cam, cf, cfg)
+    with np.errstate(invalid="ignore", divide="ignore"):      # the projections' NaNs
+        got = part_likelihood.changed_parts_costs(cand, (2, 3), cam, cf, cfg)
+        want = chamfer.chamfer_costs(cand, cam, cf, cfg)
     for term in ("silhouette", "coverage", "edge"):
         np.testing.assert_allclose(got[term], want[term])
