@@ -185,8 +185,9 @@ def projected_parts(Y: np.ndarray, camera: Camera, points: np.ndarray | None = N
     if points is None:
         points = forward_kinematics(Y).points
     ends3d = part_endpoints(points)                                    # (N, P, 2, 3)
-    z = camera.to_camera(ends3d)[..., 2]                               # (N, P, 2)
-    ends = camera.project(ends3d)
+    pc = camera.to_camera(ends3d)                                      # once for both
+    z = pc[..., 2]                                                     # (N, P, 2)
+    ends = camera.project_camera(pc)
     radii = radius_scale * PART_RADII[None] * camera.K[1, 1] / np.maximum(z, 1e-3)
     return ends, radii, z.mean(axis=-1)
 

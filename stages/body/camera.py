@@ -65,7 +65,11 @@ class Camera:
 
         Points behind the camera get NaN.
         """
-        pc = self.to_camera(points)
+        return self.project_camera(self.to_camera(points))
+
+    def project_camera(self, pc: np.ndarray) -> np.ndarray:
+        """Pixels (..., 2) of camera-coordinate points (..., 3) (:meth:`to_camera`), with
+        distortion; points behind the camera get NaN."""
         z = pc[..., 2]
         with np.errstate(divide="ignore", invalid="ignore"):
             xn = pc[..., :2] / z[..., None]
