@@ -141,23 +141,17 @@ def refine_poses(poses: np.ndarray, camera, feats: list, person: np.ndarray, cha
 
 def frame_log_likelihood(Y: np.ndarray, camera, feats: chamfer.ChamferFeatures,
                          chamfer_config: chamfer.ChamferConfig,
-                         stance: track3d.Stance | None) -> np.ndarray:
-    """log phi(I | Y) + the stance prior (n,) of poses Y (n, 47) against one frame."""
+                         stance: track3d.Stance | None, parts: tuple | None = None
+                         ) -> np.ndarray:
+    """log phi(I | Y) + the stance prior (n,) of poses Y (n, 47) against one frame;
+    with ``parts``, of poses that differ from Y[0] only in those parts (a limb's
+    configurations: :mod:`stages.part_likelihood` scores just them)."""
     pts = forward_kinematics(Y).points           # once, for both terms
-    ll = chamfer.log_likelihood(Y, camera, feats, chamfer_config, pts)
-    if stance is not None:
-        ll = ll + track3d.stance_log_prior(Y, stance, pts)
-    return ll
-
-
-def limb_log_likelihood(Y: np.ndarray, parts: tuple, camera, feats: chamfer.ChamferFeatures,
-                        chamfer_config: chamfer.ChamferConfig,
-                        stance: track3d.Stance | None) -> np.ndarray:
-    """:func:`frame_log_likelihood` of poses Y (n, 47) that differ from Y[0] only in the
-    parts ``parts`` (one limb's configurations; :mod:`stages.part_likelihood`)."""
-    pts = forward_kinematics(Y).points
-    ll = part_likelihood.changed_parts_log_likelihood(Y, parts, camera, feats,
-                                                      chamfer_config, pts)
+    if parts is None:
+        ll = chamfer.log_likelihood(Y, camera, feats, chamfer_config, pts)
+    else:
+        ll = part_likelihood.changed_parts_log_likelihood(Y, parts, camera, feats,
+                                                          chamfer_config, pts)
     if stance is not None:
         ll = ll + track3d.stance_log_prior(Y, stance, pts)
     return ll
@@ -175,10 +169,14 @@ class ReseatTask:
 
     def __call__(self, poses: np.ndarray, feats: list) -> np.ndarray:
         """poses (n, 47) of n frames -> (n, 47)."""
-        return np.stack([limbs3d.reseat_limbs(
-            Y, self.library, partial(limb_log_likelihood, camera=self.camera, feats=f,
-                                     chamfer_config=self.chamfer_config, stance=self.stance),
-            self.sweeps) for Y, f in zip(poses, feats)])
+        def frame(f: chamfer.ChamferFeatures):
+            """The frame's likelihood of a limb's candidates, as reseat_limbs calls it."""
+            return lambda Y, parts: frame_log_likelihood(Y, self.camera, f,
+                                                         self.chamfer_config, self.stance,
+                                                         parts)
+
+        return np.stack([limbs3d.reseat_limbs(Y, self.library, frame(f), self.sweeps)
+                         for Y, f in zip(poses, feats)])
 
 
 def reseat_poses(poses: np.ndarray, camera, feats: list, person: np.ndarray, library: dict,

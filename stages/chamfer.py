@@ -29,7 +29,7 @@ import numpy as np
 
 from .body.camera import Camera
 from .body.skeleton import PART_RADII, forward_kinematics, part_endpoints
-from .person_region import person_foreground
+from .person_region import grown_box, person_foreground
 
 
 @dataclass(frozen=True)
@@ -85,11 +85,6 @@ class ChamferFeatures:
     origin: np.ndarray = field(default_factory=lambda: np.zeros(2))
     shape: tuple = ()
 
-    def local(self, pts: np.ndarray) -> np.ndarray:
-        """Image points (..., 2) in the maps' window (exact: the origin is whole
-        pixels)."""
-        return pts - self.origin if self.origin.any() else pts
-
     def full(self, which: str, fill: float) -> np.ndarray:
         """The map ``which`` ("fg_dist" or "edge_dist") over the whole image (H, W),
         ``fill`` outside the window (for figures and tests)."""
@@ -106,17 +101,6 @@ def window_margin(truncate_px: float) -> int:
     least 0.955 of the Euclidean distance), read as the truncation anyway, and a
     bilinear read needs one more pixel."""
     return int(np.ceil(truncate_px / 0.95)) + 2
-
-
-def _window(mask: np.ndarray, margin: int) -> tuple[slice, slice]:
-    """The rows and columns of ``mask``'s (H, W) bounding box grown by ``margin``
-    (one pixel at the origin when the mask is empty)."""
-    ys, xs = np.nonzero(mask)
-    if len(xs) == 0:
-        return slice(0, 1), slice(0, 1)
-    H, W = mask.shape
-    return (slice(max(ys.min() - margin, 0), min(ys.max() + margin + 1, H)),
-            slice(max(xs.min() - margin, 0), min(xs.max() + margin + 1, W)))
 
 
 def chamfer_features(fg: np.ndarray, edges: np.ndarray, config: ChamferConfig,
@@ -154,7 +138,9 @@ def chamfer_features(fg: np.ndarray, edges: np.ndarray, config: ChamferConfig,
     k = min(config.coverage_points, len(xs))
     pick = rng.choice(len(xs), size=k, replace=False) if k else np.zeros(0, int)
     pts = np.stack([xs[pick], ys[pick]], axis=-1).astype(float)   # pixel centres (OpenCV)
-    rows, cols = _window(mask | edges, window_margin(config.truncate_px))
+    # the maps' window (one pixel at the origin when there is neither foreground nor edge)
+    rows, cols = grown_box(mask | edges, window_margin(config.truncate_px)) or \
+        (slice(0, 1), slice(0, 1))
     return ChamferFeatures(fg_dist[rows, cols].astype(np.float32),
                            edge_dist[rows, cols].astype(np.float32), pts,
                            np.array([cols.start, rows.start], float), mask.shape)
@@ -296,17 +282,41 @@ def outline_visibility(points: np.ndarray, ends: np.ndarray, radii: np.ndarray,
     ndarray of shape (N, P * K), bool
     """
     P = ends.shape[1]
-    K = points.shape[1] // P
-    inside = segment_distance(points, ends, radii) < -0.5                  # (N, PK, P)
-    owner = np.repeat(np.arange(P), K)                                     # (PK,)
-    nearer = depth[:, None, :] < depth[:, owner][..., None] - margin_m     # (N, PK, P)
-    nearer[:, np.arange(P * K), owner] = False
-    return ~np.any(inside & nearer, axis=-1)
+    owner = np.repeat(np.arange(P), points.shape[1] // P)                  # (PK,)
+    return ~occluded(points, depth[:, owner], ends, radii, depth, owner, margin_m)
 
 
-def _bilinear_corners(image: np.ndarray, pts: np.ndarray):
+def occluded(points: np.ndarray, owner_depth: np.ndarray, ends: np.ndarray,
+             radii: np.ndarray, depth: np.ndarray, own: np.ndarray | None = None,
+             margin_m: float = OCCLUSION_MARGIN_M) -> np.ndarray:
+    """Whether outline points fall inside a part nearer to the camera than their own.
+
+    Parameters
+    ----------
+    points : ndarray of shape (N, Q, 2)
+    owner_depth : ndarray of shape (N or 1, Q)
+        Camera depth of each point's own part.
+    ends, radii, depth : the candidate occluders, (N, p, 2, 2), (N, p, 2) and (N, p)
+    own : ndarray of shape (Q,), optional
+        Each point's own part among those p (never its occluder).
+
+    Returns
+    -------
+    ndarray of shape (N, Q), bool
+    """
+    inside = segment_distance(points, ends, radii) < -0.5                  # (N, Q, p)
+    nearer = depth[:, None, :] < owner_depth[..., None] - margin_m         # (N, Q, p)
+    if own is not None:
+        nearer[:, np.arange(len(own)), own] = False
+    return np.any(inside & nearer, axis=-1)
+
+
+def _bilinear_corners(image: np.ndarray, pts: np.ndarray, origin: np.ndarray | None = None):
     """What bilinear reads of ``image`` at points (..., 2) need: which points are on the
-    image, their fractional offsets fx, fy and the four neighbouring pixel values."""
+    image, their fractional offsets fx, fy and the four neighbouring pixel values
+    (``origin`` as for :func:`_lookup`; whole pixels, so the offsets are exact)."""
+    if origin is not None and origin.any():
+        pts = pts - origin
     H, W = image.shape
     x = np.nan_to_num(pts[..., 0], nan=-10.0)
     y = np.nan_to_num(pts[..., 1], nan=-10.0)
@@ -322,18 +332,17 @@ def _bilinear(image: np.ndarray, pts: np.ndarray, outside: float,
     """Bilinear values of ``image`` at points (..., 2) (pixel i centred at i), so the
     residuals of :func:`chamfer_residuals` are smooth in the pose; ``outside`` off the
     image; ``origin`` as for :func:`_lookup`."""
-    if origin is not None and origin.any():
-        pts = pts - origin
-    ok, fx, fy, v00, v10, v01, v11 = _bilinear_corners(image, pts)
+    ok, fx, fy, v00, v10, v01, v11 = _bilinear_corners(image, pts, origin)
     v = (v00 * (1 - fx) * (1 - fy) + v10 * fx * (1 - fy)
          + v01 * (1 - fx) * fy + v11 * fx * fy)
     return np.where(ok, v, outside)
 
 
-def _bilinear_gradient(image: np.ndarray, pts: np.ndarray) -> np.ndarray:
+def _bilinear_gradient(image: np.ndarray, pts: np.ndarray,
+                       origin: np.ndarray | None = None) -> np.ndarray:
     """The gradient (..., 2) of :func:`_bilinear` in (x, y) at points (..., 2); 0 off
-    the image (where it reads a constant)."""
-    ok, fx, fy, v00, v10, v01, v11 = _bilinear_corners(image, pts)
+    the image (where it reads a constant); ``origin`` as for :func:`_lookup`."""
+    ok, fx, fy, v00, v10, v01, v11 = _bilinear_corners(image, pts, origin)
     gx = (v10 - v00) * (1 - fy) + (v11 - v01) * fy
     gy = (v01 - v00) * (1 - fx) + (v11 - v10) * fx
     return np.where(ok[..., None], np.stack([gx, gy], axis=-1), 0.0)
@@ -370,6 +379,19 @@ def sample_offsets(config: ChamferConfig) -> np.ndarray:
     ``config.across`` interior points over -0.6 .. 0.6, then the two outline points
     -1 and +1. Shape (across + 2,)."""
     return np.concatenate([np.linspace(-0.6, 0.6, config.across), [-1.0, 1.0]])
+
+
+def sample_points(ends: np.ndarray, radii: np.ndarray, config: ChamferConfig
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The sample points of parts (N, p, 2, 2), in one pass over their axes: all of
+    them (N, p, A, S, 2), the interior ones (N, p A S_in, 2) and the outline ones
+    (N, p A 2, 2), part by part (S = :func:`sample_offsets`, S_in = ``config.across``)."""
+    offsets = sample_offsets(config)
+    N, p = ends.shape[:2]
+    samples = part_points(ends, radii, config.along, offsets).reshape(N, p, config.along,
+                                                                      len(offsets), 2)
+    return (samples, samples[..., :config.across, :].reshape(N, -1, 2),
+            samples[..., config.across:, :].reshape(N, -1, 2))
 
 
 def point_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
@@ -410,13 +432,8 @@ def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures,
         Of the point-to-part distances (float32: half the time, ~1e-4 px).
     """
     tau = config.truncate_px
-    N, P = ends.shape[:2]
-    # interior and outline points in one pass over the parts' axes
-    offsets = sample_offsets(config)
-    samples = part_points(ends, radii, config.along, offsets).reshape(N, P, config.along,
-                                                                      len(offsets), 2)
-    inner = samples[..., :config.across, :].reshape(N, -1, 2)
-    outline = samples[..., config.across:, :].reshape(N, -1, 2)
+    N = ends.shape[0]
+    samples, inner, outline = sample_points(ends, radii, config)
     ends_d, radii_d = ends.astype(dtype, copy=False), radii.astype(dtype, copy=False)
     if visible is None:
         visible = outline_visibility(outline.astype(dtype, copy=False), ends_d, radii_d, depth)
@@ -589,8 +606,8 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
     dtheta = (theta_s - theta[:, None]) / eps                                  # (N, D, P, 6)
     # dr / d theta of each residual, in the order of _weighted_residuals
     tau, S_in, pts = config.truncate_px, config.across, d0.points
-    grad = np.concatenate([_bilinear_gradient(feats.fg_dist, feats.local(pts[..., :S_in, :])),
-                           _bilinear_gradient(feats.edge_dist, feats.local(pts[..., S_in:, :]))],
+    grad = np.concatenate([_bilinear_gradient(feats.fg_dist, pts[..., :S_in, :], feats.origin),
+                           _bilinear_gradient(feats.edge_dist, pts[..., S_in:, :], feats.origin)],
                           axis=3)
     dp = _sample_point_derivatives(grad, ends, radii, config.along,
                                    sample_offsets(config))                      # (N,P,A,S,6)
@@ -662,9 +679,13 @@ def weighted_cost(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
                   config: ChamferConfig = ChamferConfig(),
                   points: np.ndarray | None = None) -> np.ndarray:
     """w_s D_sil + w_c D_cov + w_e D_edge (px), shape (N,), of poses Y (N, 47)."""
-    c = chamfer_costs(Y, camera, feats, config, points)
-    return (config.silhouette_weight * c["silhouette"] + config.coverage_weight *
-            c["coverage"] + config.edge_weight * c["edge"])
+    return weigh_costs(chamfer_costs(Y, camera, feats, config, points), config)
+
+
+def weigh_costs(costs: dict[str, np.ndarray], config: ChamferConfig) -> np.ndarray:
+    """w_s D_sil + w_c D_cov + w_e D_edge (px) of the terms of :func:`chamfer_costs`."""
+    return (config.silhouette_weight * costs["silhouette"] + config.coverage_weight *
+            costs["coverage"] + config.edge_weight * costs["edge"])
 
 
 def mean_distance(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,

@@ -24,7 +24,7 @@ from typing import Callable
 import numpy as np
 
 from .ascent import block_ascent
-from .body.skeleton import (MARKER_INDEX, PART_NAMES, Y_DIM, forward_kinematics, mirror_pose,
+from .body.skeleton import (MARKER_INDEX, PART_AXES, Y_DIM, forward_kinematics, mirror_pose,
                             rest_pose, theta_slice)
 
 #: The four limbs: their two joints (root first) and the markers of their two distal ends.
@@ -36,13 +36,10 @@ LIMBS = {
 }
 
 
-#: The parts (indices into PART_NAMES) that a limb's two joints move: upper and lower.
-LIMB_PARTS = {limb: tuple(PART_NAMES.index(f"{side}_{seg}") for seg in segments)
-              for limb, side, segments in (
-                  ("left_arm", "left", ("upper_arm", "lower_arm")),
-                  ("right_arm", "right", ("upper_arm", "lower_arm")),
-                  ("left_leg", "left", ("thigh", "shin")),
-                  ("right_leg", "right", ("thigh", "shin")))}
+#: The parts (indices into PART_NAMES) that a limb's two joints move: those whose axes
+#: run from each joint to its distal marker (upper and lower arm, thigh and shin).
+LIMB_PARTS = {limb: tuple(PART_AXES.index(axis) for axis in zip(joints, distal))
+              for limb, (joints, distal) in LIMBS.items()}
 
 
 def limb_columns(limb: str) -> np.ndarray:

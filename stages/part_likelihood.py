@@ -14,42 +14,16 @@ unchanged parts' sample points, their reads of the distance maps, the foreground
 samples' distances to them and their occlusion of each other are computed once, from
 the first pose, and every pose costs its changed parts' terms: about a quarter of the
 work of the whole body for a limb. The same reads as ``chamfer_costs`` (nearest pixel,
-float32 point-to-part distances), summed in another order (the costs agree to ~1e-12).
+float32 point-to-part distances), summed in another order (float32 reads summed in
+float64: the same sums).
 """
 from __future__ import annotations
 
 import numpy as np
 
 from .body.camera import Camera
-from .chamfer import (OCCLUSION_MARGIN_M, ChamferConfig, ChamferFeatures, _lookup,
-                      outline_visibility, part_points, projected_parts, sample_offsets,
-                      segment_distance)
-
-
-def _samples(ends: np.ndarray, radii: np.ndarray, config: ChamferConfig
-             ) -> tuple[np.ndarray, np.ndarray]:
-    """Interior (N, p A S_in, 2) and outline (N, p A 2, 2) sample points of parts
-    (N, p, 2, 2), in the order of :func:`stages.chamfer.part_distances`."""
-    offsets = sample_offsets(config)
-    N, p = ends.shape[:2]
-    s = part_points(ends, radii, config.along, offsets).reshape(N, p, config.along,
-                                                                len(offsets), 2)
-    return (s[..., :config.across, :].reshape(N, -1, 2),
-            s[..., config.across:, :].reshape(N, -1, 2))
-
-
-def _covered_by(points: np.ndarray, owner_depth: np.ndarray, ends: np.ndarray,
-                radii: np.ndarray, depth: np.ndarray, own: np.ndarray | None = None
-                ) -> np.ndarray:
-    """Whether outline points (N, Q, 2) whose parts lie at ``owner_depth`` (N or 1, Q)
-    fall inside a nearer part among (N, p, 2, 2) at ``depth`` (N, p); ``own`` (Q,): the
-    index among those p of each point's own part (never its occluder), or None.
-    Shape (N, Q), bool."""
-    inside = segment_distance(points, ends, radii) < -0.5                        # (N, Q, p)
-    nearer = depth[:, None, :] < owner_depth[..., None] - OCCLUSION_MARGIN_M
-    if own is not None:
-        nearer[:, np.arange(len(own)), own] = False
-    return np.any(inside & nearer, axis=-1)
+from .chamfer import (ChamferConfig, ChamferFeatures, _lookup, occluded, projected_parts,
+                      sample_points, segment_distance, weigh_costs)
 
 
 def changed_parts_costs(Y: np.ndarray, changed, camera: Camera, feats: ChamferFeatures,
@@ -79,8 +53,8 @@ def changed_parts_costs(Y: np.ndarray, changed, camera: Camera, feats: ChamferFe
     C = np.asarray(changed, int)
     U = np.setdiff1d(np.arange(P), C)
     e32, r32 = ends.astype(np.float32), radii.astype(np.float32)
-    inner_u, out_u = _samples(ends[:1, U], radii[:1, U], config)                 # (1, ...)
-    inner_c, out_c = _samples(ends[:, C], radii[:, C], config)                   # (N, ...)
+    _, inner_u, out_u = sample_points(ends[:1, U], radii[:1, U], config)        # (1, ...)
+    _, inner_c, out_c = sample_points(ends[:, C], radii[:, C], config)          # (N, ...)
     read = lambda image, pts: np.minimum(_lookup(image, pts, tau, feats.origin), tau)
     # D_sil: the unchanged parts' interior points once
     n_inner = P * config.along * config.across
@@ -99,16 +73,16 @@ def changed_parts_costs(Y: np.ndarray, changed, camera: Camera, feats: ChamferFe
     # parts per pose; the changed parts' outline by every part
     n_out = out_u.shape[1] // len(U)
     owner_u = np.repeat(np.arange(len(U)), n_out)
-    vis_u = outline_visibility(out_u.astype(np.float32), e32[:1, U], r32[:1, U],
-                               depth[:1, U], OCCLUSION_MARGIN_M)                 # (1, Qu)
-    vis_u = vis_u & ~_covered_by(out_u.astype(np.float32), depth[:1, U][:, owner_u],
-                                 e32[:, C], r32[:, C], depth[:, C])              # (N, Qu)
+    out_u32, depth_u = out_u.astype(np.float32), depth[:1, U]
+    hidden_u = occluded(out_u32, depth_u[:, owner_u], e32[:1, U], r32[:1, U], depth_u,
+                        owner_u) | occluded(out_u32, depth_u[:, owner_u], e32[:, C],
+                                            r32[:, C], depth[:, C])              # (N, Qu)
     owner_c = C[np.repeat(np.arange(len(C)), n_out)]
-    vis_c = ~_covered_by(out_c.astype(np.float32), depth[:, owner_c], e32, r32, depth,
-                         own=owner_c)                                            # (N, Qc)
-    num = (read(feats.edge_dist, out_u) * vis_u).sum(1) + \
-        (read(feats.edge_dist, out_c) * vis_c).sum(1)
-    edge = num / np.maximum(vis_u.sum(1) + vis_c.sum(1), 1)
+    hidden_c = occluded(out_c.astype(np.float32), depth[:, owner_c], e32, r32, depth,
+                        owner_c)                                                 # (N, Qc)
+    num = (read(feats.edge_dist, out_u) * ~hidden_u).sum(1) + \
+        (read(feats.edge_dist, out_c) * ~hidden_c).sum(1)
+    edge = num / np.maximum((~hidden_u).sum(1) + (~hidden_c).sum(1), 1)
     bad = ~np.all(np.isfinite(ends), axis=(1, 2, 3))
     costs = {"silhouette": sil, "coverage": cov, "edge": edge}
     return {k: np.where(bad, tau, v) for k, v in costs.items()}
@@ -120,6 +94,5 @@ def changed_parts_log_likelihood(Y: np.ndarray, changed, camera: Camera,
                                  points: np.ndarray | None = None) -> np.ndarray:
     """log phi(I | Y) (N,) of :func:`stages.chamfer.log_likelihood`, for poses Y (N, 47)
     that differ from Y[0] only in the parts ``changed`` (:func:`changed_parts_costs`)."""
-    c = changed_parts_costs(Y, changed, camera, feats, config, points)
-    return -(config.silhouette_weight * c["silhouette"] + config.coverage_weight *
-             c["coverage"] + config.edge_weight * c["edge"]) / config.sigma_px
+    return -weigh_costs(changed_parts_costs(Y, changed, camera, feats, config, points),
+                        config) / config.sigma_px

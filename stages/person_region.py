@@ -62,18 +62,27 @@ def body_regions(shape: tuple[int, int], ends: np.ndarray, height: float, margin
     return core, dilate_disc(core, r)
 
 
+def grown_box(mask: np.ndarray, margin: int) -> tuple[slice, slice] | None:
+    """The rows and columns of ``mask``'s (H, W) bounding box grown by ``margin`` px
+    and clipped to the image; None when the mask is empty."""
+    ys, xs = np.nonzero(mask)
+    if len(xs) == 0:
+        return None
+    H, W = mask.shape
+    return (slice(max(ys.min() - margin, 0), min(ys.max() + margin + 1, H)),
+            slice(max(xs.min() - margin, 0), min(xs.max() + margin + 1, W)))
+
+
 def dilate_disc(mask: np.ndarray, r: int) -> np.ndarray:
     """``mask`` (H, W) bool dilated by OpenCV's elliptic structuring element of radius
     ``r`` px; only the mask's bounding box grown by ``r`` is worked on (nothing beyond
     it can change), which makes a person-sized mask's dilation several times faster."""
-    ys, xs = np.nonzero(mask)
     wide = np.zeros(mask.shape, bool)
-    if len(xs) == 0:
+    box = grown_box(mask, r)
+    if box is None:
         return wide
-    y0, y1 = max(ys.min() - r, 0), min(ys.max() + r + 1, mask.shape[0])
-    x0, x1 = max(xs.min() - r, 0), min(xs.max() + r + 1, mask.shape[1])
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-    wide[y0:y1, x0:x1] = cv2.dilate(mask[y0:y1, x0:x1].astype(np.uint8), kernel) > 0
+    wide[box] = cv2.dilate(mask[box].astype(np.uint8), kernel) > 0
     return wide
 
 
