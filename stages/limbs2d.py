@@ -45,13 +45,19 @@ def relative_state(Xa: np.ndarray, Xb: np.ndarray) -> np.ndarray:
 
     r = (R(-phi_a) (c_b - c_a) / s_a, wrap(phi_b - phi_a), log(s_b / s_a), f_b).
     """
-    d = Xb[..., :2] - Xa[..., :2]
+    return np.moveaxis(relative_rows(Xa, Xb), 0, -1)
+
+
+def relative_rows(Xa: np.ndarray, Xb: np.ndarray) -> np.ndarray:
+    """:func:`relative_state` with the five components first: shape (5,) + broadcast(...)
+    (what a (C 5, 5) x (5, N) product over many pairs wants)."""
+    du, dv = Xb[..., 0] - Xa[..., 0], Xb[..., 1] - Xa[..., 1]
     c, s = np.cos(Xa[..., 2]), np.sin(Xa[..., 2])
-    return np.stack([(c * d[..., 0] + s * d[..., 1]) / Xa[..., 3],
-                     (-s * d[..., 0] + c * d[..., 1]) / Xa[..., 3],
+    return np.stack([(c * du + s * dv) / Xa[..., 3],
+                     (-s * du + c * dv) / Xa[..., 3],
                      wrap_angle(Xb[..., 2] - Xa[..., 2]),
                      np.log(Xb[..., 3] / Xa[..., 3]),
-                     np.broadcast_to(Xb[..., 4], d.shape[:-1])], axis=-1)
+                     np.broadcast_to(Xb[..., 4], du.shape)])
 
 
 def compose_state(Xa: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -147,9 +153,9 @@ class LimbConditional:
         self._chol = np.linalg.cholesky(self.covariances)
         P = np.swapaxes(np.linalg.inv(self._chol), 1, 2)        # (C, 5, 5): z_c = d P_c
         C = len(self.weights)
-        # every component's z_c = (r - mu_c) P_c from one product r P: column c*5 + k
-        self._proj = np.ascontiguousarray(
-            P.transpose(1, 0, 2).reshape(REL_DIM, C * REL_DIM), np.float32)
+        # every component's z_c = P_c^T (r - mu_c) from one product P^T r: row c*5 + k
+        self._proj_t = np.ascontiguousarray(
+            P.transpose(1, 0, 2).reshape(REL_DIM, C * REL_DIM).T, np.float32)
         self._offset = np.einsum("cj,cjk->ck", self.means, P).reshape(
             C * REL_DIM, 1).astype(np.float32)                     # mu_c P_c
         # wrapping the angle difference by -2 pi k moves z_c by -2 pi k P_c[2]
@@ -168,20 +174,22 @@ class LimbConditional:
         log N = log w_c - log|L_c| - 5/2 log 2 pi - |z_c|^2 / 2, then log-sum-exp over
         c. In float32, in blocks of pairs that stay in the cache.
         """
-        r = relative_state(x_from[:, None], x_to[None]).astype(np.float32)    # (n, m, 5)
-        n, m = r.shape[:2]
-        r = r.reshape(n * m, REL_DIM)
+        n, m = len(x_from), len(x_to)
+        r = relative_rows(x_from[:, None], x_to[None]).astype(np.float32)     # (5, n, m)
+        r = r.reshape(REL_DIM, n * m)
         lp = np.empty(n * m, np.float32)
         for s in range(0, n * m, self.BLOCK):
-            lp[s:s + self.BLOCK] = self._log_mixture(r[s:s + self.BLOCK])
+            lp[s:s + self.BLOCK] = self._log_mixture(r[:, s:s + self.BLOCK])
         return lp.reshape(n, m).astype(np.float64) + log_jacobian(x_from[:, None], x_to[None])
 
     def _log_mixture(self, r: np.ndarray) -> np.ndarray:
-        """log sum_c w_c N(r; mu_c, Sigma_c) at relative states r (N, 5), float32 (N,)."""
+        """log sum_c w_c N(r; mu_c, Sigma_c) at relative states r (5, N) (components
+        first, :func:`relative_rows`), float32 (N,)."""
         C = len(self.weights)
-        z = np.ascontiguousarray((r @ self._proj).T)           # (C 5, N): components first
-        z = (z - self._offset).reshape(C, REL_DIM, len(r))
-        k = np.floor((r[:, 2] - self._mean_angle + np.float32(np.pi)) / np.float32(2 * np.pi))
+        z = self._proj_t @ r                                   # (C 5, N)
+        z -= self._offset
+        z = z.reshape(C, REL_DIM, r.shape[1])
+        k = np.floor((r[2] - self._mean_angle + np.float32(np.pi)) / np.float32(2 * np.pi))
         z -= k[:, None, :] * self._wrap_step                   # wrap(phi - mu_c) per c
         q = self._log_norm32[:, None] - np.float32(0.5) * np.einsum("ckn,ckn->cn", z, z)
         top = q.max(axis=0)

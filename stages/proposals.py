@@ -116,14 +116,17 @@ def _band(r: np.ndarray) -> np.ndarray:
     return np.maximum(OUT_MIN_PX, OUT_FRACTION * r)
 
 
+#: Where along a part (0 proximal, 1 distal) its side bands' mean width is taken.
+_BAND_T = np.linspace(0, 1, 5)
+
+
 def region_areas(X: np.ndarray, part: int) -> tuple[np.ndarray, np.ndarray]:
     """Areas (px^2) of the trapezoid and of its two side bands, each of shape (n,)."""
     X = np.atleast_2d(np.asarray(X, float))
     length = X[:, 3] * X[:, 4] * PART_LENGTHS[part]
     r0, r1 = X[:, 3] * PART_RADII[part, 0], X[:, 3] * PART_RADII[part, 1]
     a_in = length * (r0 + r1)                        # length x mean width 2 (r0 + r1) / 2
-    t = np.linspace(0, 1, 5)
-    band = _band(r0[:, None] + (r1 - r0)[:, None] * t).mean(1)
+    band = _band(r0[:, None] + (r1 - r0)[:, None] * _BAND_T).mean(1)
     return a_in, 2 * length * band
 
 
@@ -145,15 +148,22 @@ def inside_trapezoids(points: np.ndarray, occluders: np.ndarray,
     if occ.ndim == 2:
         occ = np.broadcast_to(occ, (points.shape[0],) + occ.shape)
     parts = np.asarray(occluder_parts, int)
-    d = points[:, :, None, :] - occ[:, None, :, :2]                        # (n,P,m,2)
+    # x and y apart, and the m occluders OR-ed in turn: numpy is slow on a short last
+    # axis (strided element-wise work, reductions)
+    dx = points[:, :, None, 0] - occ[:, None, :, 0]                        # (n,P,m)
+    dy = points[:, :, None, 1] - occ[:, None, :, 1]
     cs, sn = np.cos(occ[:, None, :, 2]), np.sin(occ[:, None, :, 2])
-    along = d[..., 0] * cs + d[..., 1] * sn
-    across = -d[..., 0] * sn + d[..., 1] * cs
+    along = dx * cs + dy * sn
+    across = -dx * sn + dy * cs
     half = 0.5 * occ[:, None, :, 3] * occ[:, None, :, 4] * PART_LENGTHS[parts]
     tt = np.clip(along / np.maximum(half, 1e-9), -1, 1)
     r = occ[:, None, :, 3] * (PART_RADII[parts, 0] + (PART_RADII[parts, 1] -
                                                       PART_RADII[parts, 0]) * (tt + 1) / 2)
-    return np.any((np.abs(along) <= half) & (np.abs(across) <= r), axis=-1)
+    inside = (np.abs(along) <= half) & (np.abs(across) <= r)               # (n,P,m)
+    out = np.zeros(inside.shape[:2], bool)
+    for k in range(inside.shape[-1]):
+        out |= inside[..., k]
+    return out
 
 
 def bilinear(image: np.ndarray, pts: np.ndarray, border: float) -> np.ndarray:
@@ -200,9 +210,18 @@ class ColourModel:
 
 
 def _log_gauss(x: np.ndarray, mu: np.ndarray, cov: np.ndarray) -> np.ndarray:
+    """log N(x; mu, cov) + 3/2 log 2 pi at colours x (..., 3), float64 (...,).
+
+    The quadratic form d^T S^-1 d as the sum of its nine terms d_i (S^-1)_ij d_j in
+    turn (the values and order of einsum's ``...i,ij,...j``, without its slow generic
+    loop over a short last axis)."""
     d = x - mu
     inv = np.linalg.inv(cov)
-    return -0.5 * (np.einsum("...i,ij,...j->...", d, inv, d) + np.log(np.linalg.det(cov)))
+    cols = [d[..., i] for i in range(3)]
+    q = cols[0] * inv[0, 0] * cols[0]
+    for i, j in [(i, j) for i in range(3) for j in range(3)][1:]:
+        q = q + cols[i] * inv[i, j] * cols[j]
+    return -0.5 * (q + np.log(np.linalg.det(cov)))
 
 
 def fit_colour_model(labs: Sequence[np.ndarray], fgs: Sequence[np.ndarray],
@@ -297,8 +316,8 @@ def part_log_likelihood(features: Features, X: np.ndarray, part: int,
     if occluders is not None and occluder_parts is not None and len(occluder_parts):
         use &= ~inside_trapezoids(pts, occluders, occluder_parts)     # ignored (§4.2)
     if colour_model is not None:
-        lab = np.stack([bilinear(np.ascontiguousarray(features.lab[..., k]), pts, 0.0)
-                        for k in range(3)], axis=-1)
+        lab = np.stack([bilinear(plane, pts, 0.0) for plane in features.lab_planes],
+                       axis=-1)
         col = colour_model.log_ratio(lab, part)
         ll = ll + np.where(GRID_INSIDE, colour_model.weight * col, 0.0)
     a_in, a_out = region_areas(X, part)

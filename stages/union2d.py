@@ -21,6 +21,7 @@ frame of that render. :func:`refine_configuration` climbs J from a candidate.
 """
 from __future__ import annotations
 
+from functools import lru_cache
 from typing import NamedTuple
 
 import cv2
@@ -90,8 +91,7 @@ def _inside_values(features: Features, C: np.ndarray, part: int,
     length = c0[3] * c0[4] * PART_LENGTHS[part]
     n_a = max(2, int(np.ceil(length / spacing_px)))
     n_c = max(2, int(np.ceil(2 * c0[3] * PART_RADII[part].max() / spacing_px)))
-    t = ((np.arange(n_a) + 0.5) / n_a * 2 - 1)[:, None].repeat(n_c, 1).ravel()  # (Q,)
-    w = ((np.arange(n_c) + 0.5) / n_c * 2 - 1)[None, :].repeat(n_a, 0).ravel()
+    t, w = _unit_grid(n_a, n_c)                                               # (Q,)
     a = np.stack([np.cos(C[:, 2]), np.sin(C[:, 2])], axis=-1)[:, None]       # (m, 1, 2)
     nrm = np.stack([-a[..., 1], a[..., 0]], axis=-1)
     half = (0.5 * C[:, 3] * C[:, 4] * PART_LENGTHS[part])[:, None]
@@ -101,22 +101,33 @@ def _inside_values(features: Features, C: np.ndarray, part: int,
     return pts, _lookup(features, pts), region_areas(C, part)[0] / len(t)
 
 
+@lru_cache(maxsize=None)
+def _unit_grid(n_a: int, n_c: int) -> tuple[np.ndarray, np.ndarray]:
+    """The cell centres of an n_a x n_c grid over [-1, 1]^2: along the axis t and
+    across it w, each of shape (n_a n_c,), t-major (made once per size; read-only)."""
+    t = ((np.arange(n_a) + 0.5) / n_a * 2 - 1)[:, None].repeat(n_c, 1).ravel()
+    w = ((np.arange(n_c) + 0.5) / n_c * 2 - 1)[None, :].repeat(n_a, 0).ravel()
+    t.flags.writeable = w.flags.writeable = False
+    return t, w
+
+
 def _paint(mask: np.ndarray, X: np.ndarray, parts) -> np.ndarray:
     """Paint the trapezoids of part states X (k, 5) (parts ``parts``) into ``mask``."""
-    for x, p in zip(X, parts):
-        P = part_corners_of(x, p)
-        cv2.fillConvexPoly(mask, np.round(P * 16).astype(np.int32), 1, shift=4)
+    corners = np.round(part_corners_of(X, np.asarray(parts, int)) * 16).astype(np.int32)
+    for P in corners:
+        cv2.fillConvexPoly(mask, P, 1, shift=4)
     return mask
 
 
 def _covered(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Whether points (..., 2) fall on painted pixels of ``mask`` (off-image: no)."""
+    """Whether points (..., 2) fall on painted pixels of ``mask`` (off-image: no).
+    Every point reads a pixel (its indices clipped to the image), and the off-image
+    ones are then masked out: a gather, not a boolean compaction."""
     ij = np.round(pts).astype(int)
     H, W = mask.shape
-    ok = (ij[..., 0] >= 0) & (ij[..., 0] < W) & (ij[..., 1] >= 0) & (ij[..., 1] < H)
-    out = np.zeros(pts.shape[:-1], bool)
-    out[ok] = mask[ij[..., 1][ok], ij[..., 0][ok]] > 0
-    return out
+    x, y = ij[..., 0], ij[..., 1]
+    ok = (x >= 0) & (x < W) & (y >= 0) & (y < H)
+    return ok & (mask[np.clip(y, 0, H - 1), np.clip(x, 0, W - 1)] > 0)
 
 
 def _new_coverage(features: Features, C: np.ndarray, part: int, others: np.ndarray,

@@ -92,17 +92,21 @@ def markers2d_from_states(X: np.ndarray) -> np.ndarray:
     return out
 
 
-def part_corners_of(x: np.ndarray, part: int) -> np.ndarray:
-    """Corners (4, 2) of the trapezoid of one part state x (5,)."""
-    a = np.array([np.cos(x[2]), np.sin(x[2])])
-    n = np.array([-a[1], a[0]])
-    h = 0.5 * x[3] * x[4] * PART_LENGTHS[part]
-    r0, r1 = x[3] * PART_RADII[part]
-    c = x[:2]
-    return np.array([c - h * a - r0 * n, c + h * a - r1 * n, c + h * a + r1 * n,
-                     c - h * a + r0 * n])
+def part_corners_of(x: np.ndarray, part) -> np.ndarray:
+    """Corners (..., 4, 2) of the trapezoids of part states x (..., 5), of parts
+    ``part`` (an int, or an int array of shape (...,)): c - h a - r0 n, c + h a - r1 n,
+    c + h a + r1 n, c - h a + r0 n (a the axis, n its normal, h the half length)."""
+    x = np.asarray(x, float)
+    a = np.stack([np.cos(x[..., 2]), np.sin(x[..., 2])], axis=-1)        # (..., 2)
+    n = np.stack([-a[..., 1], a[..., 0]], axis=-1)
+    h = (0.5 * x[..., 3] * x[..., 4] * PART_LENGTHS[part])[..., None]
+    r0 = (x[..., 3] * PART_RADII[part, 0])[..., None]
+    r1 = (x[..., 3] * PART_RADII[part, 1])[..., None]
+    c = x[..., :2]
+    return np.stack([c - h * a - r0 * n, c + h * a - r1 * n, c + h * a + r1 * n,
+                     c - h * a + r0 * n], axis=-2)
 
 
 def part_corners(X: np.ndarray) -> np.ndarray:
     """Corners (10, 4, 2) of the trapezoids of a configuration X (10, 5)."""
-    return np.stack([part_corners_of(X[p], p) for p in range(N_PARTS)])
+    return part_corners_of(X, np.arange(N_PARTS))
