@@ -196,14 +196,16 @@ def part_points(ends: np.ndarray, radii: np.ndarray, along: int, offsets: np.nda
     ndarray of shape (N, P, along * S, 2)
     """
     t = (np.arange(along) + 0.5) / along                               # (A,)
-    a, b = ends[..., 0, :], ends[..., 1, :]                            # (N, P, 2)
-    d = b - a
-    n = np.stack([-d[..., 1], d[..., 0]], axis=-1)
-    n = n / np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
+    # x and y apart (numpy is slow on a last axis of length 2), stacked at the end
+    ax, ay = ends[..., 0, 0], ends[..., 0, 1]                          # a (N, P)
+    dx, dy = ends[..., 1, 0] - ax, ends[..., 1, 1] - ay                # d = b - a
+    norm = np.maximum(np.sqrt(dy * dy + dx * dx), 1e-9)
+    nx, ny = -dy / norm, dx / norm                                     # unit normal
     r = radii[..., 0, None] + t * (radii[..., 1, None] - radii[..., 0, None])   # (N, P, A)
-    axis_pts = a[..., None, :] + t[:, None] * d[..., None, :]         # (N, P, A, 2)
-    pts = axis_pts[..., None, :] + (r[..., None] * offsets)[..., None] * n[..., None, None, :]
-    return pts.reshape(*ends.shape[:2], -1, 2)
+    across = r[..., None] * offsets                                    # (N, P, A, S)
+    px = (ax[..., None] + t * dx[..., None])[..., None] + across * nx[..., None, None]
+    py = (ay[..., None] + t * dy[..., None])[..., None] + across * ny[..., None, None]
+    return np.stack([px, py], axis=-1).reshape(*ends.shape[:2], -1, 2)
 
 
 def segment_distance(points: np.ndarray, ends: np.ndarray, radii: np.ndarray
