@@ -119,15 +119,24 @@ def _paint(mask: np.ndarray, X: np.ndarray, parts) -> np.ndarray:
     return mask
 
 
-def _covered(mask: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    """Whether points (..., 2) fall on painted pixels of ``mask`` (off-image: no).
-    Every point reads a pixel (its indices clipped to the image), and the off-image
-    ones are then masked out: a gather, not a boolean compaction."""
+def _pixels(pts: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
+    """The pixel each point (..., 2) falls on, as a flat index into an image of
+    ``shape`` (0 for points off the image), and whether it is on the image."""
     ij = np.round(pts).astype(int)
-    H, W = mask.shape
+    H, W = shape
     x, y = ij[..., 0], ij[..., 1]
     ok = (x >= 0) & (x < W) & (y >= 0) & (y < H)
-    return ok & (mask[np.clip(y, 0, H - 1), np.clip(x, 0, W - 1)] > 0)
+    return np.where(ok, y * W + x, 0), ok
+
+
+def _covered(mask: np.ndarray, pts: np.ndarray,
+             pixels: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """Whether points (..., 2) fall on painted pixels of ``mask`` (off-image: no);
+    ``pixels``: the points' :func:`_pixels`, when made already (a candidate grid's
+    are made once per frame). Every point reads a pixel and the off-image ones are
+    then masked out: a gather, not a boolean compaction."""
+    flat, ok = _pixels(pts, mask.shape) if pixels is None else pixels
+    return ok & (mask.ravel()[flat] > 0)
 
 
 def _new_coverage(features: Features, C: np.ndarray, part: int, others: np.ndarray,
@@ -140,23 +149,25 @@ def _new_coverage(features: Features, C: np.ndarray, part: int, others: np.ndarr
     return _free_sum(mask, *_inside_values(features, C, part, size_on=size_on))
 
 
-def _free_sum(mask: np.ndarray, pts: np.ndarray, l: np.ndarray,
-              area: np.ndarray) -> np.ndarray:
+def _free_sum(mask: np.ndarray, pts: np.ndarray, l: np.ndarray, area: np.ndarray,
+              pixels: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """sum of l x area over the grid points (m, Q, 2) that ``mask`` leaves free, /
-    KAPPA, shape (m,)."""
-    return area * np.sum(l * ~_covered(mask, pts), axis=1) / KAPPA
+    KAPPA, shape (m,) (``pixels``: as :func:`_covered`)."""
+    return area * np.sum(l * ~_covered(mask, pts, pixels), axis=1) / KAPPA
 
 
 class CandidateGrid(NamedTuple):
     """The coverage grids of one part's candidates (:func:`_inside_values`), made once
     per frame: the state they are sized on (5,) (the longest candidate in the image, so
     that no candidate's grid is coarser than ``DENSE_PX``), their points (n, Q, 2), l
-    at them (n, Q) and the area each point stands for (n,)."""
+    at them (n, Q), the area each point stands for (n,), and the points' pixels
+    (:func:`_pixels`: flat indices and on-image flags, each (n, Q))."""
 
     size_on: np.ndarray
     pts: np.ndarray
     l: np.ndarray
     area: np.ndarray
+    pixels: tuple[np.ndarray, np.ndarray]
 
 
 def candidate_grids(features: Features, candidates: list) -> list:
@@ -164,7 +175,8 @@ def candidate_grids(features: Features, candidates: list) -> list:
     out = []
     for p, C in enumerate(candidates):
         size_on = C[np.argmax(C[:, 3] * C[:, 4])]
-        out.append(CandidateGrid(size_on, *_inside_values(features, C, p, size_on=size_on)))
+        pts, l, area = _inside_values(features, C, p, size_on=size_on)
+        out.append(CandidateGrid(size_on, pts, l, area, _pixels(pts, features.shape)))
     return out
 
 
@@ -309,7 +321,7 @@ def _block_unary(model: LimbModel, view: int, weight: float, X: np.ndarray,
     (see :func:`union_block_map`); ``mask``: the parts ``others``' pixels
     (:func:`_others_mask`)."""
     cov = np.concatenate([_free_sum(mask, *current),
-                          _free_sum(mask, grid.pts, grid.l, grid.area)])
+                          _free_sum(mask, grid.pts, grid.l, grid.area, grid.pixels)])
     return _add_edge_terms(weight * cov, model, view, X, others, p,
                            np.vstack([X[p:p + 1], candidates]))
 
@@ -341,6 +353,28 @@ def _best_block(model: LimbModel, view: int, candidates: list, pairwise: dict,
 LIMB_PAIRS = (((2, 3), (4, 5)), ((6, 7), (8, 9)))
 
 
+def _distinct_placements(current: np.ndarray, upper: np.ndarray, lower: np.ndarray,
+                         order: np.ndarray, sep: float, k: int) -> list[int]:
+    """Greedy selection, in ``order``, of up to k limb placements i (upper centre
+    ``upper[i]``, lower centre ``lower[i]``, each (n, 2)) of which no two, and none and
+    the ``current`` placement (its two centres, (4,)), have both centres within
+    ``sep`` px: a placement is kept unless one kept before it (or the current one) is
+    that near. All the pairs' nearness at once, then one step per kept placement."""
+    c = np.vstack([current[None], np.hstack([upper[order], lower[order]])])   # (M+1, 4)
+    d = c[:, None, :] - c[None, :, :]
+    near = np.maximum(d[..., 0] ** 2 + d[..., 1] ** 2,
+                      d[..., 2] ** 2 + d[..., 3] ** 2) <= sep ** 2           # (M+1, M+1)
+    blocked, kept = near[0].copy(), []
+    blocked[0] = True
+    while len(kept) < k:
+        free = np.flatnonzero(~blocked)
+        if len(free) == 0:
+            break
+        kept.append(free[0])
+        blocked |= near[free[0]]
+    return [int(order[a - 1]) for a in kept]
+
+
 def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: dict,
                      X: np.ndarray, limb: tuple, others: list, mask: np.ndarray,
                      features: Features, weight: float, grids: list, k: int) -> tuple:
@@ -369,17 +403,9 @@ def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: di
     tot = pairwise[(up, low)] + u[1][None, 1:]                      # (n_up, n_low)
     j = np.argmax(tot, axis=1)
     s = u[0][1:] + tot[np.arange(len(j)), j]
-    sep2 = (0.1 * X[0, 3]) ** 2
-    kept = [(-1, -1)]                                    # -1: the current state
-    centres = [np.concatenate([X[up, :2], X[low, :2]])]
-    for i in np.argsort(-s)[:20 * k]:
-        c = np.concatenate([candidates[up][i, :2], candidates[low][j[i], :2]])
-        d = np.array(centres) - c
-        if np.all(np.maximum(np.sum(d[:, :2] ** 2, 1), np.sum(d[:, 2:] ** 2, 1)) > sep2):
-            kept.append((i, j[i]))
-            centres.append(c)
-            if len(kept) == k:
-                break
+    kept = [(-1, -1)] + [(i, j[i]) for i in _distinct_placements(
+        np.concatenate([X[up, :2], X[low, :2]]), candidates[up][:, :2],
+        candidates[low][j, :2], np.argsort(-s)[:20 * k], 0.1 * X[0, 3], k - 1)]
     S = np.stack([np.stack([X[up] if i < 0 else candidates[up][i],
                             X[low] if jj < 0 else candidates[low][jj]])
                   for i, jj in kept])                                  # (n, 2, 5)
@@ -390,7 +416,8 @@ def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: di
         g = grids[p]
         pts, l, area = (np.concatenate([c, x[rows]])
                         for c, x in zip(current[n], (g.pts, g.l, g.area)))
-        ok = ~_covered(mask, pts)
+        ok = ~np.concatenate([_covered(mask, current[n][0]),
+                              _covered(mask, None, tuple(x[rows] for x in g.pixels))])
         if n == 1:                                     # not under the limb's upper part
             ok &= ~inside_trapezoids(pts, S[:, :1], [up])
         free.append((pts, weight * l * area[:, None] * ok / KAPPA))

@@ -196,3 +196,29 @@ def test_torso_restart_leaves_a_wrong_person(scene):
     same, s_same = union2d.union_block_search(model, view, cands, torso_phi, pw, other,
                                               feats, 2.0, pairs=True, torso_starts=0)
     np.testing.assert_allclose(same, other)
+
+
+def _greedy_one_by_one(current, upper, lower, order, sep, k):
+    """The placements' selection written as the plain sequential loop."""
+    kept, centres = [], [current]
+    for i in order:
+        c = np.concatenate([upper[i], lower[i]])
+        d = np.array(centres) - c
+        if np.all(np.maximum(np.sum(d[:, :2] ** 2, 1), np.sum(d[:, 2:] ** 2, 1)) > sep ** 2):
+            kept.append(int(i))
+            centres.append(c)
+            if len(kept) == k:
+                break
+    return kept
+
+
+def test_distinct_placements_is_the_sequential_greedy_selection():
+    rng = np.random.default_rng(0)
+    for trial in range(200):
+        n = int(rng.integers(1, 60))
+        upper, lower = rng.uniform(0, 40, (n, 2)), rng.uniform(0, 40, (n, 2))
+        current = rng.uniform(0, 40, 4)
+        order = rng.permutation(n)[:int(rng.integers(1, n + 1))]
+        sep, k = float(rng.uniform(1, 15)), int(rng.integers(1, 12))
+        assert union2d._distinct_placements(current, upper, lower, order, sep, k) == \
+            _greedy_one_by_one(current, upper, lower, order, sep, k)
