@@ -101,14 +101,14 @@ def sample_points(X: np.ndarray, part: int) -> np.ndarray:
     ndarray of shape (n, N_POINTS, 2)
     """
     X = np.asarray(X, float)
-    c = X[:, None, :2]
-    a = np.stack([np.cos(X[:, 2]), np.sin(X[:, 2])], axis=-1)[:, None]   # axis (n,1,2)
-    nrm = np.stack([-a[..., 1], a[..., 0]], axis=-1)                      # normal
+    cs, sn = np.cos(X[:, 2:3]), np.sin(X[:, 2:3])          # the axis (cos, sin), (n, 1)
     half = 0.5 * X[:, 3] * X[:, 4] * PART_LENGTHS[part]                   # px
     r0, r1 = X[:, 3:4] * PART_RADII[part, 0], X[:, 3:4] * PART_RADII[part, 1]
     r = r0 + (r1 - r0) * (GRID_T + 1) / 2                                 # r(t) (n,P)
     w = GRID_WF * r + GRID_WO * 0.5 * _band(r)            # outside: the band's middle
-    return c + (GRID_T * half[:, None])[..., None] * a + w[..., None] * nrm
+    along = GRID_T * half[:, None]                        # c + along a + w n, n = a⊥
+    return np.stack([X[:, :1] + along * cs + w * -sn,
+                     X[:, 1:2] + along * sn + w * cs], axis=-1)
 
 
 def _band(r: np.ndarray) -> np.ndarray:
@@ -215,9 +215,8 @@ def _log_gauss(x: np.ndarray, mu: np.ndarray, cov: np.ndarray) -> np.ndarray:
     The quadratic form d^T S^-1 d as the sum of its nine terms d_i (S^-1)_ij d_j in
     turn (the values and order of einsum's ``...i,ij,...j``, without its slow generic
     loop over a short last axis)."""
-    d = x - mu
     inv = np.linalg.inv(cov)
-    cols = [d[..., i] for i in range(3)]
+    cols = [x[..., i] - mu[i] for i in range(3)]                 # d = x - mu, by channel
     q = cols[0] * inv[0, 0] * cols[0]
     for i, j in [(i, j) for i in range(3) for j in range(3)][1:]:
         q = q + cols[i] * inv[i, j] * cols[j]

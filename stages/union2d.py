@@ -92,12 +92,13 @@ def _inside_values(features: Features, C: np.ndarray, part: int,
     n_a = max(2, int(np.ceil(length / spacing_px)))
     n_c = max(2, int(np.ceil(2 * c0[3] * PART_RADII[part].max() / spacing_px)))
     t, w = _unit_grid(n_a, n_c)                                               # (Q,)
-    a = np.stack([np.cos(C[:, 2]), np.sin(C[:, 2])], axis=-1)[:, None]       # (m, 1, 2)
-    nrm = np.stack([-a[..., 1], a[..., 0]], axis=-1)
+    cs, sn = np.cos(C[:, 2:3]), np.sin(C[:, 2:3])          # the axis (cos, sin), (m, 1)
     half = (0.5 * C[:, 3] * C[:, 4] * PART_LENGTHS[part])[:, None]
     r0, r1 = C[:, 3:4] * PART_RADII[part, 0], C[:, 3:4] * PART_RADII[part, 1]
     r = r0 + (r1 - r0) * (t + 1) / 2                                          # (m, Q)
-    pts = C[:, None, :2] + (t * half)[..., None] * a + (w * r)[..., None] * nrm
+    along, across = t * half, w * r                       # c + along a + across n, n = a⊥
+    pts = np.stack([C[:, :1] + along * cs + across * -sn,
+                    C[:, 1:2] + along * sn + across * cs], axis=-1)           # (m, Q, 2)
     return pts, _lookup(features, pts), region_areas(C, part)[0] / len(t)
 
 
@@ -359,20 +360,18 @@ def _distinct_placements(current: np.ndarray, upper: np.ndarray, lower: np.ndarr
     ``upper[i]``, lower centre ``lower[i]``, each (n, 2)) of which no two, and none and
     the ``current`` placement (its two centres, (4,)), have both centres within
     ``sep`` px: a placement is kept unless one kept before it (or the current one) is
-    that near. All the pairs' nearness at once, then one step per kept placement."""
+    that near. One step per kept placement: it blocks every placement near it."""
     c = np.vstack([current[None], np.hstack([upper[order], lower[order]])])   # (M+1, 4)
-    d = c[:, None, :] - c[None, :, :]
-    near = np.maximum(d[..., 0] ** 2 + d[..., 1] ** 2,
-                      d[..., 2] ** 2 + d[..., 3] ** 2) <= sep ** 2           # (M+1, M+1)
-    blocked, kept = near[0].copy(), []
-    blocked[0] = True
-    while len(kept) < k:
+    blocked, kept, a = np.zeros(len(c), bool), [], 0       # row 0: the current placement
+    while True:
+        d = c - c[a]
+        blocked |= np.maximum(d[:, 0] ** 2 + d[:, 1] ** 2,
+                              d[:, 2] ** 2 + d[:, 3] ** 2) <= sep ** 2
         free = np.flatnonzero(~blocked)
-        if len(free) == 0:
-            break
-        kept.append(free[0])
-        blocked |= near[free[0]]
-    return [int(order[a - 1]) for a in kept]
+        if len(kept) == k or len(free) == 0:
+            return [int(order[i - 1]) for i in kept]
+        a = int(free[0])
+        kept.append(a)
 
 
 def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: dict,
