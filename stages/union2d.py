@@ -356,11 +356,11 @@ LIMB_PAIRS = (((2, 3), (4, 5)), ((6, 7), (8, 9)))
 
 def _distinct_placements(current: np.ndarray, upper: np.ndarray, lower: np.ndarray,
                          order: np.ndarray, sep: float, k: int) -> list[int]:
-    """Greedy selection, in ``order``, of up to k limb placements i (upper centre
-    ``upper[i]``, lower centre ``lower[i]``, each (n, 2)) of which no two, and none and
-    the ``current`` placement (its two centres, (4,)), have both centres within
-    ``sep`` px: a placement is kept unless one kept before it (or the current one) is
-    that near. One step per kept placement: it blocks every placement near it."""
+    """Up to k of the limb placements i (upper centre ``upper[i]``, lower centre
+    ``lower[i]``: rows of (n, 2) arrays), taken greedily in ``order``: a placement is
+    kept unless the ``current`` placement (its two centres, (4,)) or one kept before it
+    has both centres within ``sep`` px of its own. Each kept placement blocks every
+    placement near it in one step."""
     c = np.vstack([current[None], np.hstack([upper[order], lower[order]])])   # (M+1, 4)
     blocked, kept, a = np.zeros(len(c), bool), [], 0       # row 0: the current placement
     while True:
