@@ -216,10 +216,11 @@ def _log_gauss(x: np.ndarray, mu: np.ndarray, cov: np.ndarray) -> np.ndarray:
     turn (the values and order of einsum's ``...i,ij,...j``, without its slow generic
     loop over a short last axis)."""
     inv = np.linalg.inv(cov)
-    cols = [x[..., i] - mu[i] for i in range(3)]                 # d = x - mu, by channel
-    q = cols[0] * inv[0, 0] * cols[0]
-    for i, j in [(i, j) for i in range(3) for j in range(3)][1:]:
-        q = q + cols[i] * inv[i, j] * cols[j]
+    d = [x[..., i] - mu[i] for i in range(3)]                    # x - mu, by channel
+    terms = [d[i] * inv[i, j] * d[j] for i in range(3) for j in range(3)]
+    q = terms[0]
+    for term in terms[1:]:
+        q = q + term
     return -0.5 * (q + np.log(np.linalg.det(cov)))
 
 
