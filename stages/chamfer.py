@@ -29,7 +29,7 @@ import numpy as np
 
 from .body.camera import Camera
 from .body.skeleton import PART_RADII, forward_kinematics, part_endpoints
-from .person_region import grown_box, person_foreground
+from .person_region import dilate_disc, grown_box, person_foreground
 
 
 @dataclass(frozen=True)
@@ -129,9 +129,7 @@ def chamfer_features(fg: np.ndarray, edges: np.ndarray, config: ChamferConfig,
         fg_dist = np.full(mask.shape, config.truncate_px, np.float32)
     edges = np.asarray(edges, bool)
     if config.edge_band_px > 0 and mask.any():
-        b = 2 * config.edge_band_px + 1
-        edges = edges & (cv2.dilate(mask.astype(np.uint8),
-                                    cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (b, b))) > 0)
+        edges = edges & dilate_disc(mask, config.edge_band_px)
     edge_dist = (cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
                  if edges.any() else np.full(mask.shape, config.truncate_px, np.float32))
     ys, xs = np.nonzero(mask)

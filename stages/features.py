@@ -275,12 +275,6 @@ class Features:
             return np.zeros(self.fg.shape + (3,), np.float32)
         return cv2.cvtColor(self.frame.astype(np.float32) / 255.0, cv2.COLOR_BGR2LAB)
 
-    @cached_property
-    def lab_planes(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``lab``'s three channels, each a contiguous (H, W) float32 image (for
-        cv2.remap), made once rather than at every colour lookup."""
-        return tuple(np.ascontiguousarray(self.lab[..., k]) for k in range(3))
-
     @property
     def shape(self) -> tuple[int, int]:
         return self.fg.shape

@@ -101,14 +101,21 @@ def sample_points(X: np.ndarray, part: int) -> np.ndarray:
     ndarray of shape (n, N_POINTS, 2)
     """
     X = np.asarray(X, float)
-    cs, sn = np.cos(X[:, 2:3]), np.sin(X[:, 2:3])          # the axis (cos, sin), (n, 1)
     half = 0.5 * X[:, 3] * X[:, 4] * PART_LENGTHS[part]                   # px
     r0, r1 = X[:, 3:4] * PART_RADII[part, 0], X[:, 3:4] * PART_RADII[part, 1]
     r = r0 + (r1 - r0) * (GRID_T + 1) / 2                                 # r(t) (n,P)
     w = GRID_WF * r + GRID_WO * 0.5 * _band(r)            # outside: the band's middle
-    along = GRID_T * half[:, None]                        # c + along a + w n, n = a⊥
-    return np.stack([X[:, :1] + along * cs + w * -sn,
-                     X[:, 1:2] + along * sn + w * cs], axis=-1)
+    return part_frame_points(X, GRID_T * half[:, None], w)
+
+
+def part_frame_points(X: np.ndarray, along: np.ndarray, across: np.ndarray) -> np.ndarray:
+    """Image points c + along a + across n (n, Q, 2) of part states X (n, 5): ``along``
+    and ``across`` (n, Q) px along the part's axis a = (cos phi, sin phi) and its normal
+    n = (-sin phi, cos phi) from its centre c (x and y apart: numpy is slow on a
+    broadcast last axis of length 2)."""
+    cs, sn = np.cos(X[:, 2:3]), np.sin(X[:, 2:3])                        # (n, 1)
+    return np.stack([X[:, :1] + along * cs + across * -sn,
+                     X[:, 1:2] + along * sn + across * cs], axis=-1)
 
 
 def _band(r: np.ndarray) -> np.ndarray:
@@ -167,14 +174,17 @@ def inside_trapezoids(points: np.ndarray, occluders: np.ndarray,
 
 
 def bilinear(image: np.ndarray, pts: np.ndarray, border: float) -> np.ndarray:
-    """Bilinear lookup of ``image`` (H, W) at points (n, P, 2) -> (n, P) float32."""
+    """Bilinear lookup of ``image`` (H, W), or of every channel of ``image`` (H, W, C)
+    at once, at points (n, P, 2) -> (n, P) or (n, P, C) float32; ``border`` off the
+    image."""
     n, P = pts.shape[:2]
-    out = np.empty((n, P), np.float32)
+    out = np.empty((n, P) + image.shape[2:], np.float32)
     step = 30000  # cv2.remap maps are limited to SHRT_MAX rows
     for i in range(0, n, step):
         m = pts[i:i + step].astype(np.float32)
         out[i:i + step] = cv2.remap(image, m[..., 0], m[..., 1], cv2.INTER_LINEAR,
-                                    borderMode=cv2.BORDER_CONSTANT, borderValue=border)
+                                    borderMode=cv2.BORDER_CONSTANT,
+                                    borderValue=(border,) * 4)
     return out
 
 
@@ -316,8 +326,7 @@ def part_log_likelihood(features: Features, X: np.ndarray, part: int,
     if occluders is not None and occluder_parts is not None and len(occluder_parts):
         use &= ~inside_trapezoids(pts, occluders, occluder_parts)     # ignored (§4.2)
     if colour_model is not None:
-        lab = np.stack([bilinear(plane, pts, 0.0) for plane in features.lab_planes],
-                       axis=-1)
+        lab = bilinear(features.lab, pts, 0.0)                           # (n, P, 3)
         col = colour_model.log_ratio(lab, part)
         ll = ll + np.where(GRID_INSIDE, colour_model.weight * col, 0.0)
     a_in, a_out = region_areas(X, part)

@@ -33,7 +33,8 @@ from .body.state2d import part_corners, part_corners_of
 from .features import LOG_RATIO_MIN, Features
 from .limbs2d import KINEMATIC_EDGES, LimbModel, log_jacobian, wrap_angle
 from .nbp import tree_max_product
-from .proposals import KAPPA, bilinear, inside_trapezoids, region_areas
+from .proposals import (KAPPA, bilinear, inside_trapezoids, part_frame_points,
+                        region_areas)
 
 #: Initial step sizes of the local search per state dimension (u, v px; phi rad;
 #: relative scale; foreshortening), halved every 4 sweeps.
@@ -92,13 +93,10 @@ def _inside_values(features: Features, C: np.ndarray, part: int,
     n_a = max(2, int(np.ceil(length / spacing_px)))
     n_c = max(2, int(np.ceil(2 * c0[3] * PART_RADII[part].max() / spacing_px)))
     t, w = _unit_grid(n_a, n_c)                                               # (Q,)
-    cs, sn = np.cos(C[:, 2:3]), np.sin(C[:, 2:3])          # the axis (cos, sin), (m, 1)
     half = (0.5 * C[:, 3] * C[:, 4] * PART_LENGTHS[part])[:, None]
     r0, r1 = C[:, 3:4] * PART_RADII[part, 0], C[:, 3:4] * PART_RADII[part, 1]
     r = r0 + (r1 - r0) * (t + 1) / 2                                          # (m, Q)
-    along, across = t * half, w * r                       # c + along a + across n, n = a⊥
-    pts = np.stack([C[:, :1] + along * cs + across * -sn,
-                    C[:, 1:2] + along * sn + across * cs], axis=-1)           # (m, Q, 2)
+    pts = part_frame_points(C, t * half, w * r)                               # (m, Q, 2)
     return pts, _lookup(features, pts), region_areas(C, part)[0] / len(t)
 
 
@@ -130,13 +128,12 @@ def _pixels(pts: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.nda
     return np.where(ok, y * W + x, 0), ok
 
 
-def _covered(mask: np.ndarray, pts: np.ndarray,
-             pixels: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
-    """Whether points (..., 2) fall on painted pixels of ``mask`` (off-image: no);
-    ``pixels``: the points' :func:`_pixels`, when made already (a candidate grid's
-    are made once per frame). Every point reads a pixel and the off-image ones are
-    then masked out: a gather, not a boolean compaction."""
-    flat, ok = _pixels(pts, mask.shape) if pixels is None else pixels
+def _covered(mask: np.ndarray, pixels: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """Whether points fall on painted pixels of ``mask`` (off-image: no), from their
+    :func:`_pixels` (a candidate grid's are made once per frame). Every point reads a
+    pixel and the off-image ones are then masked out: a gather, not a boolean
+    compaction."""
+    flat, ok = pixels
     return ok & (mask.ravel()[flat] > 0)
 
 
@@ -153,8 +150,9 @@ def _new_coverage(features: Features, C: np.ndarray, part: int, others: np.ndarr
 def _free_sum(mask: np.ndarray, pts: np.ndarray, l: np.ndarray, area: np.ndarray,
               pixels: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """sum of l x area over the grid points (m, Q, 2) that ``mask`` leaves free, /
-    KAPPA, shape (m,) (``pixels``: as :func:`_covered`)."""
-    return area * np.sum(l * ~_covered(mask, pts, pixels), axis=1) / KAPPA
+    KAPPA, shape (m,) (``pixels``: the points' :func:`_pixels`, if made already)."""
+    pixels = _pixels(pts, mask.shape) if pixels is None else pixels
+    return area * np.sum(l * ~_covered(mask, pixels), axis=1) / KAPPA
 
 
 class CandidateGrid(NamedTuple):
@@ -191,7 +189,7 @@ def _union_points(features: Features, X: np.ndarray) -> tuple:
     for p in range(N_PARTS):
         q, _, a = _inside_values(features, X[p:p + 1], p)
         pts.append(q[0])
-        free.append(~_covered(mask, q[0]))
+        free.append(~_covered(mask, _pixels(q[0], mask.shape)))
         area.append(np.full(len(q[0]), a[0]))
         _paint(mask, X[p:p + 1], [p])
     return np.concatenate(pts), np.concatenate(free), np.concatenate(area)
@@ -415,8 +413,8 @@ def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: di
         g = grids[p]
         pts, l, area = (np.concatenate([c, x[rows]])
                         for c, x in zip(current[n], (g.pts, g.l, g.area)))
-        ok = ~np.concatenate([_covered(mask, current[n][0]),
-                              _covered(mask, None, tuple(x[rows] for x in g.pixels))])
+        ok = ~np.concatenate([_covered(mask, _pixels(current[n][0], mask.shape)),
+                              _covered(mask, tuple(x[rows] for x in g.pixels))])
         if n == 1:                                     # not under the limb's upper part
             ok &= ~inside_trapezoids(pts, S[:, :1], [up])
         free.append((pts, weight * l * area[:, None] * ok / KAPPA))
