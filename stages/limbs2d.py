@@ -186,7 +186,12 @@ class LimbConditional:
         """log sum_c w_c N(r; mu_c, Sigma_c) at relative states r (5, N) (components
         first, :func:`relative_rows`), float32 (N,)."""
         C = len(self.weights)
-        z = self._proj_t @ r                                   # (C 5, N)
+        # OpenBLAS's float32 kernels can raise the FE_INVALID flag on finite inputs
+        # (numpy issues 13173, 24067): `make bench` printed "invalid value encountered
+        # in matmul" from a worker once, while every frame of that clip run serially
+        # under np.errstate(invalid="raise") raised nothing. The values are unaffected.
+        with np.errstate(invalid="ignore"):
+            z = self._proj_t @ r                               # (C 5, N)
         z -= self._offset
         z = z.reshape(C, REL_DIM, r.shape[1])
         k = np.floor((r[2] - self._mean_angle + np.float32(np.pi)) / np.float32(2 * np.pi))
