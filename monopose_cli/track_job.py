@@ -31,7 +31,7 @@ from stages import (body_width, chamfer, fit2d, limbs3d, part_likelihood, person
 from stages.body.skeleton import MARKER_NAMES, forward_kinematics
 from stages.body.state2d import endpoints_from_states
 from stages.errors import InputError
-from stages.features import compute_features
+from stages.features import canny_edges, foreground_probability
 
 from . import artifacts
 from .proposals_job import check_frame_count, read_frames, read_run_inputs
@@ -59,13 +59,16 @@ class FeatureTask:
         cut = self.axes is not None and self.config.person_margin > 0
         heights = person_region.person_heights(self.axes) if cut else None
         for t, img in zip(frames, read_frames(self.video, frames)):
-            f = compute_features(img, self.background)
+            # the Chamfer maps need the foreground and the edges only (not the part
+            # likelihoods' log ratio and its integral image, stages.features.Features)
+            fg = foreground_probability(img, self.background)
+            edges = canny_edges(img)
             region = None
             if cut:
                 near = person_region.neighbour_frames(t, len(self.axes), REGION_FRAMES)
                 region = person_region.body_regions(img.shape[:2], self.axes[near],
                                                     heights[t], self.config.person_margin)
-            out.append(chamfer.chamfer_features(f.fg, f.edges, self.config,
+            out.append(chamfer.chamfer_features(fg, edges, self.config,
                                                 frame_rng(self.seed, t), region))
         return out
 
