@@ -231,7 +231,8 @@ def canny_edges(frame: np.ndarray, low: float | None = None,
         gx = cv2.Sobel(grey, cv2.CV_32F, 1, 0)
         gy = cv2.Sobel(grey, cv2.CV_32F, 0, 1)
         magnitude = np.hypot(gx, gy)
-        m = float(np.median(magnitude[magnitude > 0])) if np.any(gx) or np.any(gy) else 50.0
+        edge = magnitude[magnitude > 0]             # empty only for a flat image
+        m = float(np.median(edge)) if edge.size else 50.0
         low, high = max(10.0, 2.0 * m), max(20.0, 4.0 * m)
     return cv2.Canny(grey, low, high) > 0
 

@@ -228,9 +228,7 @@ def _log_gauss(x: np.ndarray, mu: np.ndarray, cov: np.ndarray) -> np.ndarray:
     inv = np.linalg.inv(cov)
     d = [x[..., i] - mu[i] for i in range(3)]                    # x - mu, by channel
     terms = [d[i] * inv[i, j] * d[j] for i in range(3) for j in range(3)]
-    q = terms[0]
-    for term in terms[1:]:
-        q = q + term
+    q = sum(terms[1:], terms[0])                                 # left to right
     return -0.5 * (q + np.log(np.linalg.det(cov)))
 
 

@@ -413,8 +413,9 @@ def _limb_hypotheses(model: LimbModel, view: int, candidates: list, pairwise: di
         g = grids[p]
         pts, l, area = (np.concatenate([c, x[rows]])
                         for c, x in zip(current[n], (g.pts, g.l, g.area)))
-        ok = ~np.concatenate([_covered(mask, _pixels(current[n][0], mask.shape)),
-                              _covered(mask, tuple(x[rows] for x in g.pixels))])
+        pixels = tuple(np.concatenate([c, x[rows]])
+                       for c, x in zip(_pixels(current[n][0], mask.shape), g.pixels))
+        ok = ~_covered(mask, pixels)
         if n == 1:                                     # not under the limb's upper part
             ok &= ~inside_trapezoids(pts, S[:, :1], [up])
         free.append((pts, weight * l * area[:, None] * ok / KAPPA))
