@@ -58,7 +58,8 @@ def probe_video(path: Path, camera: Camera, max_sample: int = 25
     -------
     info : VideoInfo
     sample : ndarray of shape (k, H, W, 3), uint8
-        Up to ``max_sample`` evenly spaced frames (for the background estimate).
+        Up to ``max_sample`` evenly spaced frames (for the background estimate); none
+        with ``max_sample`` 0 (each is a seek, ~20 ms an MJPG frame).
     """
     path = Path(path)
     if not path.is_file():
@@ -109,9 +110,12 @@ def _probe(path: Path, camera: Camera, max_sample: int) -> tuple[VideoInfo, np.n
             n += 1
     finally:
         cap.release()
-    idx = np.unique(np.linspace(0, n - 1, min(n, max_sample)).round().astype(int))
     fps = fps if np.isfinite(fps) and 0 < fps <= 1000 else 0.0
-    return VideoInfo(path, n, w, h, fps), read_frames(path, idx.tolist())
+    info = VideoInfo(path, n, w, h, fps)
+    if max_sample <= 0:
+        return info, np.zeros((0, h, w, 3), np.uint8)
+    idx = np.unique(np.linspace(0, n - 1, min(n, max_sample)).round().astype(int))
+    return info, read_frames(path, idx.tolist())
 
 
 def read_frames(path: Path, frames: list[int]) -> np.ndarray:
@@ -306,7 +310,7 @@ def read_run_inputs(run_dir: Path) -> tuple[Path, Camera, np.ndarray, VideoInfo]
     """The video path, camera, background and video info of a run folder."""
     d = _run_inputs(run_dir)
     camera = load_camera(d["camera"])
-    info, _ = probe_video(Path(d["video"]), camera)
+    info, _ = probe_video(Path(d["video"]), camera, max_sample=0)   # checked, counted
     return Path(d["video"]), camera, load_background(Path(run_dir) / d["background"], info), info
 
 
