@@ -247,6 +247,19 @@ def chunks_of(frames, size: int) -> list[list[int]]:
     return [frames[i:i + size] for i in range(0, len(frames), size)]
 
 
+def task_groups(n: int, jobs: int) -> list[list[int]]:
+    """Items 0 .. n-1 in as many contiguous, near-equal groups as :func:`map_tasks` has
+    local workers for ``jobs`` (one item a group on a dask cluster, which ships the
+    callable to its workers once anyway). For tasks whose callable is large (a whole
+    video's features): joblib pickles the callable with every task, so one task per
+    worker sends it once per worker instead of once per item."""
+    from joblib import effective_n_jobs
+    if _DASK["client"] is not None or n == 0:
+        return [[k] for k in range(n)]
+    workers = min(max(effective_n_jobs(jobs), 1), n)
+    return [g.tolist() for g in np.array_split(np.arange(n), workers)]
+
+
 def map_tasks(fn, tasks: list[tuple], jobs: int, progress: bool, desc: str,
               sizes: list[int] | None = None):
     """``fn(*args)`` for every ``args`` of ``tasks``, yielded in order as they finish.

@@ -35,7 +35,7 @@ from stages.features import canny_edges, foreground_probability
 
 from . import artifacts
 from .proposals_job import check_frame_count, read_frames, read_run_inputs
-from .runner import chunks_of, frame_rng, map_tasks, up_to_date
+from .runner import chunks_of, frame_rng, map_tasks, task_groups, up_to_date
 
 OUT_NAME = "track.h5"
 STAGE = "track"
@@ -84,7 +84,7 @@ def frame_features(video: Path, background: np.ndarray, n_frames: int,
                    ) -> list[chamfer.ChamferFeatures]:
     """:class:`stages.chamfer.ChamferFeatures` of every frame, in parallel chunks
     (``axes``: the 2D stage's part axes (T, 10, 2, 2), see :class:`FeatureTask`)."""
-    chunks = chunks_of(range(n_frames), 16)
+    chunks = chunks_of(range(n_frames), 8)     # small enough to share out evenly
     results = map_tasks(FeatureTask(video, background, config, seed, axes),
                         [(c,) for c in chunks], jobs, progress, "track: features",
                         [len(c) for c in chunks])
@@ -222,9 +222,10 @@ class SmoothTask:
     loglik: FrameLikelihood
     config: track3d.TrackConfig
 
-    def __call__(self, k: int) -> track3d.TrackResult:
-        return track3d.smoothing_run(k, self.proposals, self.temporal, self.loglik,
-                                     self.config)
+    def __call__(self, runs: list[int]) -> list[track3d.TrackResult]:
+        """The runs numbered ``runs`` (each run's random draws are its number's)."""
+        return [track3d.smoothing_run(k, self.proposals, self.temporal, self.loglik,
+                                      self.config) for k in runs]
 
 
 @dataclass(frozen=True)
@@ -263,9 +264,13 @@ def combined_track(scene: TrackScene, proposals: list, temporal, samples: np.nda
     sc = scene
     loglik = FrameLikelihood(sc.camera, sc.feats, chamfer_config, sc.stance, sc.person)
     n_runs = max(config.restarts, 1)
-    runs = list(map_tasks(SmoothTask(proposals, temporal, loglik, config),
-                          [(k,) for k in range(n_runs)], sc.jobs, sc.progress,
-                          "track: smoothing", [len(expected)] * n_runs))
+    # the runs in one task per worker: the task holds every frame's features (~20 MB
+    # for 76 frames), which joblib pickles once a task
+    groups = task_groups(n_runs, sc.jobs)
+    runs = [r for res in map_tasks(SmoothTask(proposals, temporal, loglik, config),
+                                   [(g,) for g in groups], sc.jobs, sc.progress,
+                                   "track: smoothing", [len(g) * len(expected) for g in groups])
+            for r in res]
     if config.moe_candidate:
         # a candidate that follows no lineage: when every run's particles have settled
         # on a wrong reading, the per-frame MoE expected pose, fitted, is still there
