@@ -417,6 +417,19 @@ def test_cli_writes_artifact(small_seq):
         assert f.attrs["stage"] == "proposals" and "config_hash" in f.attrs
 
 
+def test_probe_without_a_sample_counts_and_checks_as_with_one(small_seq):
+    from monopose_cli.proposals_job import probe_video
+    from stages.body.camera import load_camera
+    from stages.errors import InputError
+    cam = load_camera(small_seq / "camera.json")
+    info, sample = probe_video(small_seq / "video.avi", cam)
+    info0, sample0 = probe_video(small_seq / "video.avi", cam, max_sample=0)
+    assert info0 == info and info.n_frames == 3 and len(sample) == 3
+    assert sample0.shape == (0, 48, 64, 3)
+    with pytest.raises(InputError, match="camera is 64x48"):
+        probe_video(small_seq / "big.avi", cam, max_sample=0)
+
+
 def test_channel_sum_is_numpys_sum_over_the_colour_axis():
     # foreground_probability's per-pixel sums of three channels: the values of
     # x.sum(axis=2) exactly (float32 images of wide range, NaN-free)
