@@ -5,7 +5,7 @@ import warnings
 import numpy as np
 import pytest
 
-from stages.moe import MixtureOfExperts, gaussian_logpdf
+from stages.moe import ConvergenceWarning, MixtureOfExperts, gaussian_logpdf
 
 
 def piecewise(n=3000, seed=0):
@@ -89,7 +89,8 @@ def test_samples_follow_the_chosen_experts():
 
 def test_state_round_trip():
     x, y = piecewise(500)
-    m = MixtureOfExperts(2, ridge=0.1, max_iter=5).fit(x, y)
+    with pytest.warns(ConvergenceWarning):     # 5 iterations: a state mid-EM, on purpose
+        m = MixtureOfExperts(2, ridge=0.1, max_iter=5).fit(x, y)
     params, arrays = m.get_state()
     back = MixtureOfExperts.from_state(params, arrays)
     np.testing.assert_array_equal(back.predict(x), m.predict(x))
