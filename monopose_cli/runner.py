@@ -27,6 +27,7 @@ import hashlib
 import json
 import os
 import sys
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
@@ -260,17 +261,38 @@ def task_groups(n: int, jobs: int) -> list[list[int]]:
     return [g.tolist() for g in np.array_split(np.arange(n), workers)]
 
 
+@dataclass(frozen=True)
+class OneBlasThread:
+    """``fn`` run with one BLAS (and OpenMP) thread, in this process or in a worker.
+
+    A multithreaded BLAS sums in another order than a single thread does, so the
+    numbers would depend on where a task ran: this process's BLAS uses every core,
+    joblib's workers one each (cores // jobs). With ``--jobs 1`` the tracker's poses
+    differed from ``--jobs 2``'s by 4e-12 (the turn_left0 render); with one thread
+    everywhere they are the same, bit for bit, for any ``--jobs``.
+    """
+
+    fn: Callable
+
+    def __call__(self, *args):
+        from threadpoolctl import threadpool_limits
+        with threadpool_limits(limits=1):
+            return self.fn(*args)
+
+
 def map_tasks(fn, tasks: list[tuple], jobs: int, progress: bool, desc: str,
               sizes: list[int] | None = None):
     """``fn(*args)`` for every ``args`` of ``tasks``, yielded in order as they finish.
 
     In this process when ``jobs`` is 1 or there is one task, else in joblib's worker
     processes, or on the dask cluster of :func:`use_backend` (``fn``, which holds the
-    stage's inputs, is then scattered to the workers once). A tqdm bar on stderr
-    advances by each task's size (frames).
+    stage's inputs, is then scattered to the workers once); wherever it runs, with one
+    BLAS thread (:class:`OneBlasThread`). A tqdm bar on stderr advances by each task's
+    size (frames).
     """
     from joblib import Parallel, delayed
     from tqdm import tqdm
+    fn = OneBlasThread(fn)
     sizes = [1] * len(tasks) if sizes is None else sizes
     with tqdm(total=sum(sizes), desc=desc, unit="frame", file=sys.stderr,
               disable=not progress, leave=False) as bar:

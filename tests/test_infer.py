@@ -2,6 +2,7 @@
 stage caching, and `eval --json`."""
 import dataclasses
 import json
+import shutil
 
 import h5py
 import numpy as np
@@ -60,6 +61,21 @@ def test_infer_then_eval_through_the_cli(tmp_path):
         assert f.attrs["radius_scale"] in (1.0, width)
     assert "image fit: median" in r.output
     assert f"body width measured {width:.2f} x the model's" in r.output
+    # the tracker on two workers (its smoother runs shared out one task per worker, its
+    # frames in chunks) gives exactly the one-job track
+    two = tmp_path / "run2"
+    shutil.copytree(run, two)
+    r = runner.invoke(app, ["track", str(two), "--model",
+                            str(tmp_path / "models" / "walking_noisy2d.h5"), "--config",
+                            str(ROOT / "configs" / "tiny.toml"), "--jobs", "2", "--force",
+                            "--quiet"])
+    assert r.exit_code == 0, r.output
+    with h5py.File(run / "track.h5") as a, h5py.File(two / "track.h5") as b:
+        names = []
+        a.visititems(lambda n, o: names.append(n) if isinstance(o, h5py.Dataset) else None)
+        assert "pose" in names and "samples" in names
+        for n in names:
+            assert np.array_equal(a[n][()], b[n][()], equal_nan=True), n
     # every stage is cached: a second run recomputes nothing and gives the same poses
     before = {n: (run / n).stat().st_mtime_ns for n in stages}
     r = runner.invoke(app, args)
@@ -97,7 +113,6 @@ def test_infer_then_eval_through_the_cli(tmp_path):
            f"model's, tracked with {res['track']['radius_scale']:.2f}" in r.output
     # predict.ground_weight reaches the MoE's depth solve: the model's own weight (< 0)
     # gives the run's poses; another weight moves the roots, not the pose shapes
-    import shutil
     from monopose_cli.moe_job import MoeRunConfig, run_predict_moe
     model = tmp_path / "models" / "walking_noisy2d.h5"
     base = MoeRunConfig(poses_2d=3, per_pose=2)
