@@ -263,13 +263,16 @@ def task_groups(n: int, jobs: int) -> list[list[int]]:
 
 @dataclass(frozen=True)
 class OneBlasThread:
-    """``fn`` run with one BLAS (and OpenMP) thread, in this process or in a worker.
+    """``fn`` run with one BLAS (and OpenMP) thread, in a process not started with one.
 
     A multithreaded BLAS sums in another order than a single thread does, so the
     numbers would depend on where a task ran: this process's BLAS uses every core,
-    joblib's workers one each (cores // jobs). With ``--jobs 1`` the tracker's poses
-    differed from ``--jobs 2``'s by 4e-12 (the turn_left0 render); with one thread
-    everywhere they are the same, bit for bit, for any ``--jobs``.
+    joblib's workers cores // jobs threads unless told otherwise. With ``--jobs 1`` the
+    tracker's poses differed from ``--jobs 2``'s by 4e-12 (the turn_left0 render); with
+    one thread everywhere they are the same, bit for bit, for any ``--jobs``.
+    :func:`map_tasks` starts its joblib workers with one thread (``inner_max_num_threads``)
+    and wraps the tasks it runs here or on a dask cluster in this (~2.5 ms a call:
+    threadpoolctl looks the libraries up each time).
     """
 
     fn: Callable
@@ -290,21 +293,22 @@ def map_tasks(fn, tasks: list[tuple], jobs: int, progress: bool, desc: str,
     BLAS thread (:class:`OneBlasThread`). A tqdm bar on stderr advances by each task's
     size (frames).
     """
-    from joblib import Parallel, delayed
+    from joblib import Parallel, delayed, parallel_config
     from tqdm import tqdm
-    fn = OneBlasThread(fn)
     sizes = [1] * len(tasks) if sizes is None else sizes
     with tqdm(total=sum(sizes), desc=desc, unit="frame", file=sys.stderr,
               disable=not progress, leave=False) as bar:
         if not tasks:
             return
-        if _DASK["client"] is not None:
-            results = _dask_results(fn, tasks)
+        if _DASK["client"] is not None:          # the cluster's workers are not ours
+            results = _dask_results(OneBlasThread(fn), tasks)
         elif jobs == 1 or len(tasks) == 1:
-            results = (fn(*args) for args in tasks)
-        else:
-            results = Parallel(n_jobs=jobs, return_as="generator")(
-                delayed(fn)(*args) for args in tasks)
+            here = OneBlasThread(fn)
+            results = (here(*args) for args in tasks)
+        else:                                    # workers started with one BLAS thread
+            with parallel_config(backend="loky", inner_max_num_threads=1):
+                results = Parallel(n_jobs=jobs, return_as="generator")(
+                    delayed(fn)(*args) for args in tasks)
         for size, res in zip(sizes, results):
             yield res
             bar.update(size)
