@@ -103,28 +103,28 @@ class RefineTask:
     root_m: float | None = None      # root prior std, m (None: config.refine_root_m)
 
     def __call__(self, poses: np.ndarray, feats: list) -> np.ndarray:
-        """poses (n, K, 47) of n frames -> (n, K, 47); a frame's K candidates are
-        fitted together (independent problems in one batch)."""
+        """poses (n, K, 47) of n frames -> (n, K, 47); the n K candidates are fitted
+        together (independent problems in one batch, :func:`stages.fit2d.refine_frames`)."""
         prior = None if self.stance is None else partial(track3d.stance_residuals,
                                                          stance=self.stance)
         root_m = self.config.refine_root_m if self.root_m is None else self.root_m
         n_iter = self.config.refine_iter if self.n_iter is None else self.n_iter
         sigmas = fit2d.prior_sigmas(root_m)
-        return np.stack([fit2d.refine_to_image(Y, self.camera, f, self.chamfer_config,
-                                               self.config.refine_sigma_px,
-                                               n_iter, sigmas, prior_residuals=prior)
-                         for Y, f in zip(poses, feats)])
+        return fit2d.refine_frames(poses, self.camera, list(feats), self.chamfer_config,
+                                   self.config.refine_sigma_px, n_iter, sigmas,
+                                   prior_residuals=prior)
 
 
 def map_frames(task, poses: np.ndarray, feats: list, person: np.ndarray, label: str,
-               jobs: int, progress: bool) -> np.ndarray:
+               jobs: int, progress: bool, frames_per_task: int = 4) -> np.ndarray:
     """``task(poses (n, ...), feats (n,)) -> poses`` over the frames with a person, in
-    parallel chunks of 4 frames; frames without one keep their poses (T, ...)."""
+    parallel chunks of ``frames_per_task`` frames; frames without one keep their poses
+    (T, ...)."""
     out = np.array(poses, float)
     frames = np.flatnonzero(person)
     if len(frames) == 0:
         return out
-    chunks = chunks_of(frames.tolist(), 4)
+    chunks = chunks_of(frames.tolist(), frames_per_task)
     results = map_tasks(task, [(poses[c], [feats[t] for t in c]) for c in chunks], jobs,
                         progress, label, [len(c) for c in chunks])
     out[frames] = track3d.normalise_pose(np.concatenate(list(results)))
@@ -137,9 +137,14 @@ def refine_poses(poses: np.ndarray, camera, feats: list, person: np.ndarray, cha
     """Each frame's candidate poses (T, K, 47) fitted to its silhouette and edges, with
     the starting pose as the prior mean (:func:`stages.fit2d.refine_to_image`), and the
     :func:`stages.track3d.stance_residuals` as a prior when ``stance`` is given. Frames
-    without a person (``person`` (T,) False) keep their starting poses."""
+    without a person (``person`` (T,) False) keep their starting poses.
+
+    A task fits 4 to 8 frames' candidates in one least-squares batch (about 32 poses:
+    at 640 x 480, one candidate per frame took 15.8 ms a frame fitted alone, 7.0 in
+    batches of 8 frames; 9 candidates per frame gain nothing beyond 4 frames)."""
+    frames_per_task = int(np.clip(32 // max(poses.shape[1], 1), 4, 8))
     return map_frames(RefineTask(camera, chamfer_config, config, stance, n_iter, root_m),
-                      poses, feats, person, "track: refine", jobs, progress)
+                      poses, feats, person, "track: refine", jobs, progress, frames_per_task)
 
 
 def frame_log_likelihood(Y: np.ndarray, camera, feats: chamfer.ChamferFeatures,

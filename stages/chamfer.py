@@ -95,6 +95,48 @@ class ChamferFeatures:
         return out
 
 
+@dataclass(frozen=True)
+class FrameRows:
+    """The distance maps of several frames for one batch of poses: the poses of frame
+    ``frames[i]`` are the rows ``bounds[i]`` (consecutive) of the batch, so that one
+    least-squares batch (:func:`stages.fit2d.refine_to_image`) fits the candidates of
+    several frames; every read of a map is the frame's own (:func:`read_map`).
+
+    Attributes
+    ----------
+    frames : tuple of ChamferFeatures, each with the same number K of ``fg_points``
+    bounds : tuple of slice, the rows of each frame
+    fg_points : ndarray of shape (N, K, 2), each row's frame's foreground samples
+    """
+
+    frames: tuple
+    bounds: tuple
+    fg_points: np.ndarray
+
+
+def frame_rows(frames: list, counts: list) -> FrameRows:
+    """:class:`FrameRows` of ``counts[i]`` poses against ``frames[i]`` (their
+    ``fg_points`` must be equally many)."""
+    if len({len(f.fg_points) for f in frames}) > 1:
+        raise ValueError("frame_rows: the frames have different numbers of foreground samples")
+    ends = np.cumsum([0] + list(counts))
+    pts = np.concatenate([np.broadcast_to(f.fg_points.astype(float), (c,) + f.fg_points.shape)
+                          for f, c in zip(frames, counts)])
+    return FrameRows(tuple(frames), tuple(slice(a, b) for a, b in zip(ends[:-1], ends[1:])),
+                     pts.reshape(int(ends[-1]), -1, 2))
+
+
+def read_map(feats, which: str, reader, pts: np.ndarray, *args) -> np.ndarray:
+    """``reader(map, pts, *args, origin)`` of the map ``which`` ("fg_dist" or
+    "edge_dist") at points (N, ..., 2): of one frame (ChamferFeatures), or of each
+    row's own frame (:class:`FrameRows`)."""
+    if isinstance(feats, ChamferFeatures):
+        return reader(getattr(feats, which), pts, *args, feats.origin)
+    parts = [reader(getattr(f, which), pts[rows], *args, f.origin)
+             for f, rows in zip(feats.frames, feats.bounds)]
+    return np.concatenate(parts) if len(parts) > 1 else parts[0]
+
+
 def window_margin(truncate_px: float) -> int:
     """How far (px) beyond the foreground and edges the distance maps must reach: any
     pixel farther has a distance above ``truncate_px`` (OpenCV's 3 x 3 DIST_L2 is at
@@ -394,7 +436,7 @@ def sample_points(ends: np.ndarray, radii: np.ndarray, config: ChamferConfig
             samples[..., config.across:, :].reshape(N, -1, 2))
 
 
-def point_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
+def point_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures | FrameRows,
                     config: ChamferConfig, lookup=_lookup,
                     points: np.ndarray | None = None, dtype=np.float64) -> PointDistances:
     """Every sample point's truncated distance for poses Y (N, 47); ``lookup(map,
@@ -407,7 +449,7 @@ def point_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
     return part_distances(ends, radii, feats, config, lookup, depth=depth, dtype=dtype)
 
 
-def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures,
+def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures | FrameRows,
                    config: ChamferConfig, lookup=_lookup, depth: np.ndarray | None = None,
                    visible: np.ndarray | None = None,
                    coverage_part: np.ndarray | None = None, nearest: bool = False,
@@ -437,7 +479,7 @@ def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures,
     ends_d, radii_d = ends.astype(dtype, copy=False), radii.astype(dtype, copy=False)
     if visible is None:
         visible = outline_visibility(outline.astype(dtype, copy=False), ends_d, radii_d, depth)
-    K = len(feats.fg_points)
+    K = feats.fg_points.shape[-2]
     if K and coverage_part is None:
         pts = np.broadcast_to(feats.fg_points.astype(dtype, copy=False), (N, K, 2))
         dist = segment_distance(pts, ends_d, radii_d)                      # (N, K, P)
@@ -452,8 +494,8 @@ def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures,
     else:
         cov, coverage_part = np.zeros((N, 0)), np.zeros((N, 0), int)
     return PointDistances(
-        silhouette=np.minimum(lookup(feats.fg_dist, inner, tau, feats.origin), tau),
-        edge=np.minimum(lookup(feats.edge_dist, outline, tau, feats.origin), tau),
+        silhouette=np.minimum(read_map(feats, "fg_dist", lookup, inner, tau), tau),
+        edge=np.minimum(read_map(feats, "edge_dist", lookup, outline, tau), tau),
         visible=visible, coverage=cov, coverage_part=coverage_part,
         bad=~np.all(np.isfinite(ends), axis=(1, 2, 3)), points=samples)
 
@@ -467,7 +509,7 @@ def _weighted_residuals(d: PointDistances, config: ChamferConfig) -> np.ndarray:
     return np.where(d.bad[:, None], config.truncate_px, np.concatenate(parts, axis=1))
 
 
-def chamfer_residuals(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
+def chamfer_residuals(Y: np.ndarray, camera: Camera, feats: ChamferFeatures | FrameRows,
                       config: ChamferConfig = ChamferConfig(),
                       points: np.ndarray | None = None) -> np.ndarray:
     """The Chamfer terms as one residual vector per pose, for least-squares refinement.
@@ -562,7 +604,8 @@ def _coverage_derivatives(q: np.ndarray, ends: np.ndarray, radii: np.ndarray,
 
 
 def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Camera,
-                     feats: ChamferFeatures, config: ChamferConfig = ChamferConfig(),
+                     feats: ChamferFeatures | FrameRows,
+                     config: ChamferConfig = ChamferConfig(),
                      points: np.ndarray | None = None,
                      points_steps: np.ndarray | None = None) -> np.ndarray:
     """The Jacobian of :func:`chamfer_residuals` by the chain rule through the parts.
@@ -606,8 +649,8 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
     dtheta = (theta_s - theta[:, None]) / eps                                  # (N, D, P, 6)
     # dr / d theta of each residual, in the order of _weighted_residuals
     tau, S_in, pts = config.truncate_px, config.across, d0.points
-    grad = np.concatenate([_bilinear_gradient(feats.fg_dist, pts[..., :S_in, :], feats.origin),
-                           _bilinear_gradient(feats.edge_dist, pts[..., S_in:, :], feats.origin)],
+    grad = np.concatenate([read_map(feats, "fg_dist", _bilinear_gradient, pts[..., :S_in, :]),
+                           read_map(feats, "edge_dist", _bilinear_gradient, pts[..., S_in:, :])],
                           axis=3)
     dp = _sample_point_derivatives(grad, ends, radii, config.along,
                                    sample_offsets(config))                      # (N,P,A,S,6)

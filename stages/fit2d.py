@@ -196,7 +196,8 @@ def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: flo
     Y0 : ndarray of shape (N, 47)
         Starting poses and prior means (e.g. the tracked pose), world frame.
     feats : stages.chamfer.ChamferFeatures
-        The frame's distance maps.
+        The frame's distance maps (or a :class:`stages.chamfer.FrameRows`: each pose
+        against its own frame, :func:`refine_frames`).
     config : stages.chamfer.ChamferConfig
     sigma_px : float
         Residuals are divided by it (pixels).
@@ -233,3 +234,38 @@ def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: flo
         return np.concatenate([J, Jp], axis=2)
 
     return refine(Y0, residuals, sigma_prior, n_iter, jacobian=jacobian)
+
+
+def refine_frames(Y0: np.ndarray, camera: Camera, frames: list, config, sigma_px: float = 1.0,
+                  n_iter: int = 10, sigma_prior: np.ndarray | None = None,
+                  prior_residuals=None) -> np.ndarray:
+    """:func:`refine_to_image` of the candidates of several frames, each against its own
+    frame, in as few batches as possible: one per number of foreground samples (a
+    frame with fewer foreground pixels than ``config.coverage_points`` has fewer
+    coverage residuals). The problems are independent, so the result is each frame's
+    :func:`refine_to_image`; the batch only shares numpy's per-call cost (most of a
+    small fit's time) between the frames.
+
+    Parameters
+    ----------
+    Y0 : ndarray of shape (n, K, 47)
+        K starting poses (and prior means) for each of n frames.
+    frames : n stages.chamfer.ChamferFeatures
+
+    Returns
+    -------
+    ndarray of shape (n, K, 47)
+    """
+    from .chamfer import frame_rows
+
+    Y0 = np.asarray(Y0, float)
+    n, K = Y0.shape[:2]
+    out = np.empty_like(Y0)
+    sizes = np.array([len(f.fg_points) for f in frames])
+    for size in np.unique(sizes):
+        idx = np.flatnonzero(sizes == size)
+        rows = frame_rows([frames[i] for i in idx], [K] * len(idx))
+        fitted = refine_to_image(Y0[idx].reshape(-1, Y0.shape[-1]), camera, rows, config,
+                                 sigma_px, n_iter, sigma_prior, prior_residuals)
+        out[idx] = fitted.reshape(len(idx), K, -1)
+    return out

@@ -508,3 +508,43 @@ def test_mean_distance_and_the_poor_fit_warning(rendered):
     bad = fit_summary(np.array([0.3, 5.0, 6.0, 0.2]))
     assert bad["poor_frames"] == 2 and [warn for _, warn in fit_lines(bad)] == [False, True]
     assert fit_lines(fit_summary(None)) == []
+
+
+def test_refining_several_frames_in_one_batch_is_each_frames_own_fit():
+    # fit2d.refine_frames puts the candidates of several frames in one LM batch, each
+    # row read against its own frame's maps (chamfer.FrameRows): the result must be
+    # the per-frame refine_to_image exactly, also for a frame with fewer foreground
+    # samples (a batch of its own) and with frames whose map windows differ
+    import dataclasses
+
+    from stages import fit2d, mocap, render
+    from stages.features import compute_features
+
+    clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
+    cam = render.default_camera(clip.Y, azimuth=60.0)
+    r = render.SequenceRenderer(clip.Y[:30], cam, clip.fps)
+    config = chamfer.ChamferConfig()
+    frames = []
+    for t in (4, 16, 28):
+        f = compute_features(r.render(t).image, r.background())
+        frames.append(chamfer.chamfer_features(f.fg, f.edges, config,
+                                               np.random.default_rng(t)))
+    frames.append(dataclasses.replace(frames[1], fg_points=frames[1].fg_points[:50]))
+    assert len({tuple(f.origin) for f in frames[:3]}) == 3      # three different windows
+    rng = np.random.default_rng(3)
+    Y0 = np.stack([np.stack([clip.Y[t]] + perturbed(clip.Y[t], rng)[:2])
+                   for t in (4, 16, 28, 16)])                          # (4, 3, 47)
+    sigmas = fit2d.prior_sigmas(0.3)
+    batched = fit2d.refine_frames(Y0, cam, frames, config, 1.0, 4, sigmas)
+    alone = np.stack([fit2d.refine_to_image(Y, cam, f, config, 1.0, 4, sigmas)
+                      for Y, f in zip(Y0, frames)])
+    assert np.abs(alone - Y0).max() > 1e-3                              # the fits move
+    np.testing.assert_array_equal(batched, alone)
+    # and a frame's rows read its own maps: the residuals of a mixed batch
+    rows = chamfer.frame_rows(frames[:3], [3, 3, 3])
+    np.testing.assert_array_equal(
+        chamfer.chamfer_residuals(Y0[:3].reshape(9, -1), cam, rows, config),
+        np.concatenate([chamfer.chamfer_residuals(Y, cam, f, config)
+                        for Y, f in zip(Y0[:3], frames[:3])]))
+    with pytest.raises(ValueError, match="foreground samples"):
+        chamfer.frame_rows(frames[1:], [1, 1, 1])
