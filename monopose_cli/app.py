@@ -13,7 +13,7 @@ from typing import List, Optional
 
 import typer
 
-from .backend_opts import BackendOpt, SchedulerOpt
+from .backend_opts import BackendOpt, LabelsOpt, SchedulerOpt
 from .config import load_config, override
 from .errors import MonoposeError
 
@@ -181,6 +181,7 @@ def nbp2d_cmd(run: Path = typer.Argument(..., help="A run folder with proposals.
               quiet: bool = typer.Option(False, "--quiet", help="No progress bar."),
               truth: Optional[Path] = typer.Option(None, "--truth",
                                                    help="truth.h5: print the 2D error."),
+              labels: Optional[Path] = LabelsOpt,
               backend: str = BackendOpt, scheduler: Optional[str] = SchedulerOpt):
     """Find the person in 2D (§4.3): PAMPAS on the view-based loose-limbed model with
     occlusion-sensitive likelihoods; the view by Viterbi over the video. Writes
@@ -191,7 +192,7 @@ def nbp2d_cmd(run: Path = typer.Argument(..., help="A run folder with proposals.
     cfg = override(load_config(action, config), "nbp2d", "option", n_particles=particles,
                    n_iter=iterations, views=views).nbp2d
     with use_backend(backend, scheduler):
-        r = run_nbp2d(run, model, cfg, jobs, force, not quiet, list(frames))
+        r = run_nbp2d(run, model, cfg, jobs, force, not quiet, list(frames), labels)
     typer.echo(f"{r['out']} is up to date ({r['frames']} frames)" if r["cached"] else
                f"wrote {r['out']} ({r['frames']} frames)")
     for p in r["figures"]:

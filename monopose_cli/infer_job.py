@@ -6,13 +6,15 @@ from __future__ import annotations
 import time
 from pathlib import Path
 
+from stages.body.camera import load_camera
 from stages.errors import InputError
 
 from . import artifacts, jobs
 from .config import ActionConfig
+from .labels import read_labels
 from .moe_job import run_predict_moe
 from .nbp2d_job import run_nbp2d
-from .proposals_job import run_proposals
+from .proposals_job import probe_video, run_proposals
 from .track_job import read_heading, run_track
 
 
@@ -59,9 +61,14 @@ def ensure_models(cfg: ActionConfig, models_dir: Path, mocap: Path) -> tuple[Pat
 
 def run_infer(video: Path, camera: Path, background: Path | None, cfg: ActionConfig,
               out: Path, models_dir: Path, mocap: Path, n_jobs: int = -1,
-              force: bool = False, progress: bool = True) -> dict:
+              force: bool = False, progress: bool = True,
+              labels: Path | None = None) -> dict:
     """The four inference stages on one video; returns where the results are, the
-    seconds each stage took and the track's image fit (``track_job.fit_summary``)."""
+    seconds each stage took and the track's image fit (``track_job.fit_summary``).
+    ``labels``: labelled frames for the 2D stage (:mod:`monopose_cli.labels`), checked
+    before any stage runs."""
+    if labels is not None:
+        read_labels(labels, probe_video(Path(video), load_camera(Path(camera)), 0)[0].n_frames)
     moe_path, limbs_path = ensure_models(cfg, Path(models_dir), Path(mocap))
     seconds = {}
     t0 = time.perf_counter()
@@ -70,7 +77,8 @@ def run_infer(video: Path, camera: Path, background: Path | None, cfg: ActionCon
     seconds["proposals"] = time.perf_counter() - t0
     n = r["frames"]
     for name, step in (
-            ("nbp2d", lambda: run_nbp2d(out, limbs_path, cfg.nbp2d, n_jobs, force, progress)),
+            ("nbp2d", lambda: run_nbp2d(out, limbs_path, cfg.nbp2d, n_jobs, force, progress,
+                                        labels_path=labels)),
             ("predict-moe", lambda: run_predict_moe(out, moe_path, cfg.predict, n_jobs, force,
                                                     progress)),
             ("track", lambda: run_track(out, moe_path, cfg.track, cfg.chamfer, n_jobs, force,

@@ -28,6 +28,7 @@ from stages.limbs2d import LimbModel
 from stages.proposals import ColourModel, ProposalConfig, fit_colour_model, proposals_from_features
 
 from . import artifacts
+from .labels import Labels, read_labels
 from .proposals_job import (check_frame_count, format_frames, person_mask, read_frames,
                             read_proposal_config, read_run_inputs)
 from .runner import frame_rng, map_tasks, run_per_frame, up_to_date
@@ -84,22 +85,29 @@ def colour_frames(person: np.ndarray, n: int) -> list[int]:
 
 
 def learn_colour(run_dir: Path, task: Nbp2dTask, person: np.ndarray, inputs: str,
-                 jobs: int, progress: bool, force: bool = False) -> ColourModel | None:
+                 jobs: int, progress: bool, force: bool = False,
+                 labels: Labels | None = None) -> ColourModel | None:
     """The per-part colour model of §4.2, learned from the video itself: a silhouette-only
     first pass of the 2D stage (``task``, without colour) on ``colour_frames`` frames,
     then a Lab Gaussian per part from the foreground pixels under that pass's most
     likely configurations (:func:`stages.proposals.fit_colour_model`; a part seen on too
-    few pixels keeps the whole person's Gaussian). Cached in ``RUN/nbp2d_colour.h5``
-    (atomic; the first pass is deterministic, so a rerun after a kill learns the same
-    model; ``force`` recomputes it). None when no frame shows a person."""
+    few pixels keeps the whole person's Gaussian); with ``labels``, under the labelled
+    frames' parts instead (:func:`stages.nbp2d.labelled_states`, no first pass). Cached
+    in ``RUN/nbp2d_colour.h5`` (atomic; the first pass is deterministic, so a rerun
+    after a kill learns the same model; ``force`` recomputes it). None when no frame
+    shows a person."""
     key = task.config.per_frame_settings()
     path = Path(run_dir) / COLOUR_NAME
     if not force and up_to_date(path, "nbp2d-colour", key, inputs):
         with h5py.File(path, "r") as f:
             return read_colour(f) if "means" in f else None
-    frames = colour_frames(person, task.config.colour_frames)
-    maps = [r["map"][0, 0] for r in map_tasks(task, [([t],) for t in frames], jobs,
-                                               progress, "nbp2d: colour pass")]
+    if labels is not None:
+        frames = labels.frames.tolist()
+        maps = list(nbp2d.labelled_states(labels.markers2d, task.camera))
+    else:
+        frames = colour_frames(person, task.config.colour_frames)
+        maps = [r["map"][0, 0] for r in map_tasks(task, [([t],) for t in frames], jobs,
+                                                   progress, "nbp2d: colour pass")]
     model = None
     if frames:
         feats = [compute_features(img, task.background)
@@ -111,8 +119,11 @@ def learn_colour(run_dir: Path, task: Nbp2dTask, person: np.ndarray, inputs: str
         artifacts.stamp(f, "nbp2d-colour", key, inputs)
         if model is not None:
             write_colour(f, model)
+        f.attrs["source"] = "labelled frames" if labels is not None else \
+            "a silhouette-only first pass"
         f.create_dataset("frames", data=np.array(frames, int))
-        f.create_dataset("first_pass_map", data=np.array(maps, np.float32).reshape(-1, N_PARTS, 5))
+        f.create_dataset("labelled_states" if labels is not None else "first_pass_map",
+                         data=np.array(maps, np.float32).reshape(-1, N_PARTS, 5))
         f.create_dataset("done", data=np.ones(len(person), bool))   # one model, every frame
     return model
 
@@ -143,19 +154,23 @@ def read_proposals(run_dir: Path) -> tuple[np.ndarray, np.ndarray, str]:
 
 def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: int = -1,
               force: bool = False, progress: bool = True,
-              figures: list[int] | None = None) -> dict:
-    """PAMPAS on every frame of a run, then the most probable view sequence."""
+              figures: list[int] | None = None, labels_path: Path | None = None) -> dict:
+    """PAMPAS on every frame of a run, then the most probable view sequence; with
+    ``labels_path`` (:mod:`monopose_cli.labels`), the colour model from the labelled
+    frames and the view sequence held to their left and right."""
     run_dir = Path(run_dir)
     video, camera, background, info = read_run_inputs(run_dir)
     states, scores, prop_hash = read_proposals(run_dir)
     check_frame_count(run_dir / "proposals.h5", len(states), info)
     check_figure_frames(figures or [], len(states))
+    labels = read_labels(labels_path, info.n_frames) if labels_path is not None else None
     model, model_cfg = artifacts.load_limb_model(model_path)
     k, n = 2 * config.views, config.n_particles     # each view and its mirror
     cfg = {"nbp2d": dataclasses.asdict(config), "model_action": model_cfg.get("action")}
     # the per-frame results stay valid when only the view sequence's settings change
     frames_cfg = {**cfg, "nbp2d": config.per_frame_settings()}
-    inputs = prop_hash + artifacts.file_hash(model_path)
+    inputs = prop_hash + artifacts.file_hash(model_path) + \
+        ("" if labels is None else "labels" + labels.digest)
     task = Nbp2dTask(video, background, camera, model, config, states, scores)
     out = run_dir / OUT_NAME
     if not force and up_to_date(out, "nbp2d", cfg, inputs, info.n_frames) and \
@@ -170,7 +185,7 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
     person = person_mask(run_dir / "proposals.h5")
     colour = None
     if config.colour_weight > 0:
-        colour = learn_colour(run_dir, task, person, inputs, jobs, progress, force)
+        colour = learn_colour(run_dir, task, person, inputs, jobs, progress, force, labels)
         task = dataclasses.replace(task, colour=colour,
                                    proposal_config=read_proposal_config(run_dir / "proposals.h5"))
     n_keep = states.shape[2]
@@ -193,6 +208,10 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         ground[~person] = np.nan                                  # no person: unknown
         heading = nbp2d.heading_log_prior(views, ground, camera.centre, info.fps,
                                           config.heading_speed, config.heading_sigma)
+        if labels is not None:      # the labelled frames' reading, left and right
+            heading = heading + nbp2d.label_log_prior(markers2d_from_states(maps),
+                                                      labels.frames, labels.markers2d,
+                                                      config.label_sigma_px)
         path = nbp2d.choose_views(views, vscores + heading, config.view_switch_cost, maps,
                                   config.motion_px)
         T = len(path)

@@ -6,7 +6,7 @@ from typing import Optional
 
 import typer
 
-from .backend_opts import BackendOpt, SchedulerOpt
+from .backend_opts import BackendOpt, LabelsOpt, SchedulerOpt
 from .config import load_config, override
 from .runner import check_jobs
 
@@ -90,6 +90,7 @@ def register(app: typer.Typer) -> None:
               quiet: bool = typer.Option(False, "--quiet", "-q", help="No progress bars."),
               truth: Optional[Path] = typer.Option(None, "--truth",
                                                    help="truth.h5: print the errors."),
+              labels: Optional[Path] = LabelsOpt,
               backend: str = BackendOpt, scheduler: Optional[str] = SchedulerOpt):
         """A calibrated video in, tracked 3D poses out: proposals -> nbp2d ->
         predict-moe -> track into one run folder, each stage cached and resumable."""
@@ -99,7 +100,7 @@ def register(app: typer.Typer) -> None:
         cfg = load_config(model, config, option="--model")
         with use_backend(backend, scheduler):
             r = run_infer(video, camera, background, cfg, out, models_dir, mocap, jobs, force,
-                          not quiet)
+                          not quiet, labels)
         s = r["seconds"]
         typer.echo("stage seconds: " + ", ".join(f"{k} {v:.1f}" for k, v in s.items()))
         typer.echo(f"results in {r['out']}: track.h5 (pose, markers3d), moe.h5, nbp2d.h5, "

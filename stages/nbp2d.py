@@ -80,12 +80,15 @@ class Nbp2dConfig:
     heading_speed: float = 0.9     # the view sequence's facing-follows-motion prior
     heading_sigma: float = 0.5     # (heading_log_prior): forward speed and spread (m/s)
                                    # of a walker's feet on the ground (0 speed: off)
+    label_sigma_px: float = 10.0   # a labelled frame's markers (--labels): each
+                                   # candidate's markers scored against them by a
+                                   # Gaussian of this spread (px; label_log_prior)
     seed: int = 0
 
     #: The settings that only the choice of the view sequence reads (choose_views and
     #: its heading prior), not the per-frame inference (infer_frame).
     SEQUENCE_SETTINGS: ClassVar[tuple] = ("view_switch_cost", "motion_px", "heading_speed",
-                                          "heading_sigma")
+                                          "heading_sigma", "label_sigma_px")
 
     def per_frame_settings(self) -> dict:
         """The settings :func:`infer_frame` reads: the key of per-frame results, which
@@ -406,6 +409,59 @@ def choose_views(views: np.ndarray, scores: np.ndarray, switch_cost: float,
         move = np.sum((c[:-1, :, None] - c[1:, None, :]) ** 2, axis=(-1, -2))
         trans = trans + move / (2 * motion_px ** 2)
     return nbp.viterbi(scores, -trans)
+
+
+# ------------------------------------------------------------------ labelled frames
+def label_log_prior(markers2d: np.ndarray, frames: np.ndarray, labels: np.ndarray,
+                    sigma_px: float) -> np.ndarray:
+    """What a user's labelled frames add to the candidates' scores in :func:`choose_views`:
+
+        log p(labels_t | candidate) = - sum_m |x_m - l_m|^2 / (2 sigma_px^2)
+
+    over the given markers m of each labelled frame t (0 elsewhere). A candidate and its
+    left/right-exchanged reading differ there by the limbs' separation, so the labelled
+    reading wins its frame; continuity (the view and motion costs) carries it on until
+    the limbs cross, where a switch costs little and the frames' own scores decide.
+
+    Parameters
+    ----------
+    markers2d : ndarray of shape (T, k, 15, 2)   the candidates' markers
+    frames : ndarray of shape (L,), int          the labelled frames
+    labels : ndarray of shape (L, 15, 2)         their markers, NaN where not given
+
+    Returns
+    -------
+    ndarray of shape (T, k)
+    """
+    out = np.zeros(markers2d.shape[:2])
+    d2 = np.sum((markers2d[frames] - labels[:, None]) ** 2, axis=-1)     # (L, k, 15)
+    out[frames] = -0.5 * np.nansum(d2, axis=-1) / sigma_px ** 2
+    return out
+
+
+def labelled_states(markers2d: np.ndarray, camera) -> np.ndarray:
+    """Part states (L, 10, 5) of labelled frames' markers (L, 15, 2) (NaN parts where a
+    marker is missing), every part at the person's scale (px per metre): fy over the
+    camera depth of the point above the feet at the pelvis's standing height (the feet
+    on the ground, :func:`ground_points`), or, when that ray misses the ground or a foot
+    is missing, the torso's pixel length over its nominal length."""
+    from .body.skeleton import PART_LENGTHS, forward_kinematics, rest_pose
+    from .body.state2d import states_from_markers2d
+    m = np.asarray(markers2d, float)
+    ground = ground_points(m, camera)                                   # (L, 2), NaN: none
+    rest = forward_kinematics(rest_pose()[None]).markers[0]
+    pelvis_y = 0.1 + float(rest[MARKER_INDEX["pelvis"], 1] - rest[MARKER_INDEX["left_ankle"], 1])
+    out = []
+    for g, mk in zip(ground, m):
+        scale = np.nan
+        if np.all(np.isfinite(g)):
+            z = camera.to_camera(np.array([g[0], pelvis_y, g[1]]))[2]
+            scale = camera.K[1, 1] / z if z > 0 else np.nan
+        if not np.isfinite(scale):
+            torso = mk[MARKER_INDEX["thorax"]] - mk[MARKER_INDEX["pelvis"]]
+            scale = np.linalg.norm(torso) / PART_LENGTHS[0]
+        out.append(states_from_markers2d(mk, scale))
+    return np.stack(out)
 
 
 # ------------------------------------------------------------------ heading

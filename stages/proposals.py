@@ -242,7 +242,8 @@ def fit_colour_model(labs: Sequence[np.ndarray], fgs: Sequence[np.ndarray],
     labs : sequence of ndarray (H, W, 3)   frames in Lab
     fgs : sequence of ndarray (H, W)        their p(foreground)
     states : sequence of ndarray (10, k, 5) likely states of each part (e.g. the top
-        silhouette-only proposals) in each frame
+        silhouette-only proposals, or a labelled frame's) in each frame; rows with NaN
+        (a part not labelled) are left out
     weight : float
     min_points : int
         A part with fewer foreground inside points gets the generic fg Gaussian.
@@ -256,7 +257,8 @@ def fit_colour_model(labs: Sequence[np.ndarray], fgs: Sequence[np.ndarray],
     for lab, fg, st in zip(labs, fgs, states):
         all_fg.append(lab[fg > 0.5])
         for p in range(N_PARTS):
-            pts = sample_points(st[p], p)[:, GRID_INSIDE].reshape(-1, 2)
+            known = st[p][np.all(np.isfinite(st[p]), axis=1)]
+            pts = sample_points(known, p)[:, GRID_INSIDE].reshape(-1, 2)
             ij = np.round(pts).astype(int)
             ok = (ij[:, 0] >= 0) & (ij[:, 0] < fg.shape[1]) & (ij[:, 1] >= 0) & \
                 (ij[:, 1] < fg.shape[0])

@@ -129,6 +129,15 @@ def fx(tmp_path_factory):
               "done": np.ones(T, bool)})
     with h5py.File(d / "run_eval" / "track.h5", "r+") as f:
         f["markers3d"].attrs["names"] = json.dumps(list(MARKER_NAMES))
+    # labelled frames
+    (d / "labels_json.json").write_text('{"frames": [')
+    good = [[100.0 + i, 200.0] for i in range(len(MARKER_NAMES))]
+    (d / "labels_frame.json").write_text(json.dumps(
+        {"frames": [{"frame": 999, "markers2d": good}]}))
+    (d / "labels_count.json").write_text(json.dumps(
+        {"frames": [{"frame": 0, "markers2d": good[:-1]}]}))
+    (d / "labels_value.json").write_text(json.dumps(
+        {"frames": [{"frame": 0, "markers2d": good[:-1] + [[1.0, "x"]]}]}))
     # configs
     (d / "unknown_key.toml").write_text("[track]\nn_particle = 100\n")
     (d / "out_of_range.toml").write_text("[track]\nn_particles = 1\n")
@@ -221,6 +230,17 @@ CASES = [
     ("figure frame outside the video", "nbp2d {d}/run_nbp --model {d}/limbs.h5 "
      "--figures 0,999", ["--figures", "999"], NBP2D_OUT),
     ("option missing", "proposals {seq}/video.avi --out {o}/run", ["--camera"], ["{o}/run"]),
+    ("labels not JSON", "nbp2d {d}/run_nbp --model {d}/limbs.h5 --labels "
+     "{d}/labels_json.json", ["labels_json.json", "not JSON"], NBP2D_OUT),
+    ("labelled frame outside the video", "nbp2d {d}/run_nbp --model {d}/limbs.h5 --labels "
+     "{d}/labels_frame.json", ["labels_frame.json", "999"], NBP2D_OUT),
+    ("labels with 14 markers", "nbp2d {d}/run_nbp --model {d}/limbs.h5 --labels "
+     "{d}/labels_count.json", ["labels_count.json", "15 markers"], NBP2D_OUT),
+    ("labelled marker not a number", "nbp2d {d}/run_nbp --model {d}/limbs.h5 --labels "
+     "{d}/labels_value.json", ["labels_value.json", "right_ankle"], NBP2D_OUT),
+    ("labels checked before infer runs", "infer {seq}/video.avi --camera {seq}/camera.json "
+     "--labels {d}/labels_frame.json --out {o}/run --models {o}/models --mocap "
+     "{o}/mocap.h5", ["labels_frame.json", "999"], ["{o}/run", "{o}/models", "{o}/mocap.h5"]),
 ]
 
 

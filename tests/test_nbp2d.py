@@ -233,6 +233,33 @@ def test_nbp2d_run_through_the_cli(tmp_path):
     assert (run / "nbp2d_colour.h5").stat().st_mtime_ns != colour_before
     with h5py.File(run / "nbp2d.h5") as f:
         np.testing.assert_array_equal(f["colour/means"][()], means)
+    # labelled frames (--labels, here two frames of the truth): the colour model comes
+    # from their parts, without the first pass, and the labelled frames take the
+    # candidate reading that lies nearest the labels
+    from monopose_cli.labels import write_labels
+    from stages.body.state2d import markers2d_from_states
+    with h5py.File(seq / "truth.h5") as g:
+        write_labels(tmp_path / "labels.json", [0, 2], g["markers2d"][[0, 2]])
+    r = runner.invoke(app, ["nbp2d", str(run), "--model", str(tmp_path / "body2d.h5"),
+                            "--particles", "20", "--iterations", "2", "--views", "1",
+                            "--jobs", "1", "--quiet", "--labels",
+                            str(tmp_path / "labels.json")])
+    assert r.exit_code == 0, r.output
+    with h5py.File(run / "nbp2d_colour.h5") as f:
+        assert f.attrs["source"] == "labelled frames"
+        np.testing.assert_array_equal(f["frames"][()], [0, 2])
+        assert f["labelled_states"].shape == (2, 10, 5)
+        labelled = f["means"][()]
+    assert d(labelled[0], shirt) < d(labelled[0], trousers), labelled[0]
+    assert d(labelled[6], trousers) < d(labelled[6], shirt), labelled[6]
+    with h5py.File(run / "nbp2d.h5") as f, h5py.File(run / "nbp2d_views.h5") as v, \
+            h5py.File(seq / "truth.h5") as g:
+        np.testing.assert_array_equal(f["colour/means"][()], labelled)
+        for t in (0, 2):
+            cand = markers2d_from_states(v["map"][t].astype(float))      # (k, 15, 2)
+            err = np.linalg.norm(cand - g["markers2d"][t], axis=-1).sum(-1)
+            got = np.linalg.norm(f["map/markers2d"][t] - g["markers2d"][t], axis=-1).sum()
+            assert got == pytest.approx(err.min(), abs=1e-3), (t, got, err)
 
 
 def test_colour_pass_frames_are_spread_over_the_frames_with_a_person():

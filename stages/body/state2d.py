@@ -110,3 +110,27 @@ def part_corners_of(x: np.ndarray, part) -> np.ndarray:
 def part_corners(X: np.ndarray) -> np.ndarray:
     """Corners (10, 4, 2) of the trapezoids of a configuration X (10, 5)."""
     return part_corners_of(X, np.arange(N_PARTS))
+
+
+def states_from_markers2d(markers2d: np.ndarray, scale: float) -> np.ndarray:
+    """Part states (10, 5) from the 15 markers' pixels (15, 2), at one ``scale`` (pixels
+    per metre) for every part; the inverse of :func:`markers2d_from_states` for a
+    person at one depth.
+
+    Each part's axis runs between its two markers (the head's from the thorax through
+    the head marker, which lies at the head centre's fraction of the axis, to the head
+    top); f is its pixel length over ``scale`` times the nominal length. A part with a
+    missing (NaN) marker gets NaN.
+    """
+    from .skeleton import HEAD_CENTRE, HEAD_TOP, MARKER_INDEX, PART_AXES
+    m = np.asarray(markers2d, float)
+    ends = np.full((N_PARTS, 2, 2), np.nan)
+    for p, (a, b) in enumerate(PART_AXES):
+        if b == "head_top":
+            thorax, head = m[MARKER_INDEX[a]], m[MARKER_INDEX["head"]]
+            ends[p] = [thorax, thorax + (head - thorax) * HEAD_TOP[1] / HEAD_CENTRE[1]]
+        else:
+            ends[p] = [m[MARKER_INDEX[a]], m[MARKER_INDEX[b]]]
+    X = states_from_endpoints(ends, np.full(N_PARTS, float(scale)))
+    X[~np.all(np.isfinite(X), axis=1)] = np.nan
+    return X
