@@ -53,7 +53,7 @@ class Nbp2dTask:
     proposal_config: ProposalConfig | None = None   # how proposals.h5 was made
 
     def __call__(self, frames: list[int]) -> dict[str, np.ndarray]:
-        names = ("views", "scores", "states", "weights", "map", "posterior") + \
+        names = ("views", "scores", "states", "weights", "map", "posterior", "edge_px") + \
             (("joint",) if self.config.joint_samples else ()) + \
             (("proposals",) if self.colour is not None else ())
         out = {k: [] for k in names}
@@ -66,10 +66,14 @@ class Nbp2dTask:
                                                          self.proposal_config, self.colour)
             r = nbp2d.infer_frame(feats, states, scores, self.model, self.config,
                                   frame_rng(self.config.seed, t), colour_model=self.colour)
+            # each candidate's occlusion edges, for the view sequence (choose_views)
+            dist = nbp2d.edge_distance_map(feats, self.config.edge_band_px)
+            edge_px = [nbp2d.occlusion_edge_px(dist, self.model, int(v), X)
+                       for v, X in zip(r.views, r.map_states)]
             for k, v in (("views", r.views), ("scores", r.scores), ("states", r.states),
                          ("weights", r.weights), ("map", r.map_states),
                          ("posterior", r.view_posterior), ("joint", r.joint),
-                         ("proposals", states)):
+                         ("proposals", states), ("edge_px", np.array(edge_px))):
                 if k in out:
                     out[k].append(v)
         return {k: np.stack(v) for k, v in out.items()}
@@ -195,6 +199,7 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         {"views": ((k,), np.int16), "scores": ((k,), np.float64),
          "states": ((k, N_PARTS, n, 5), np.float32), "weights": ((k, N_PARTS, n), np.float32),
          "map": ((k, N_PARTS, 5), np.float32), "posterior": ((nbp2d.N_VIEWS,), np.float32),
+         "edge_px": ((k,), np.float64),
          **({"joint": ((k, config.joint_samples, N_PARTS, 5), np.float32)}
             if config.joint_samples else {}),
          **({"proposals": ((N_PARTS, n_keep, 5), np.float32)} if colour is not None else {})},
@@ -208,6 +213,8 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         ground[~person] = np.nan                                  # no person: unknown
         heading = nbp2d.heading_log_prior(views, ground, camera.centre, info.fps,
                                           config.heading_speed, config.heading_sigma)
+        edge_px = f["edge_px"][()]
+        heading = heading - config.edge_weight * edge_px   # the occlusion edges
         if labels is not None:      # the labelled frames' reading, left and right
             heading = heading + nbp2d.label_log_prior(markers2d_from_states(maps),
                                                       labels.frames, labels.markers2d,
@@ -216,7 +223,8 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
                                   config.motion_px)
         T = len(path)
         pick = lambda name: f[name][()][np.arange(T), path]
-        chosen = {"states": pick("states"), "weights": pick("weights"), "map": pick("map")}
+        chosen = {"states": pick("states"), "weights": pick("weights"), "map": pick("map"),
+                  "edge_px": pick("edge_px")}
         if config.joint_samples:
             chosen["joint"] = pick("joint")
         posterior = f["posterior"][()]
@@ -238,6 +246,9 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         d = f.create_dataset("map/markers2d", data=markers.astype(np.float32))
         d.attrs["names"] = json.dumps(list(MARKER_NAMES))
         d.attrs["units"] = "px"
+        d = f.create_dataset("map/edge_px", data=chosen["edge_px"].astype(np.float32))
+        d.attrs["about"] = ("the visible outline's mean distance to image edges (px, "
+                            "nbp2d.occlusion_edge_px; the view sequence's edge term)")
         f.create_dataset("person", data=person)
         if colour is not None:
             d = f.create_dataset("proposals/states", data=states.astype(np.float32))

@@ -33,15 +33,17 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import ClassVar
 
+import cv2
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, median_filter
 from scipy.special import logsumexp
 
 from . import nbp, union2d
 from .body.skeleton import MARKER_INDEX, N_PARTS, PART_MIRROR
-from .body.state2d import markers2d_from_states
+from .body.state2d import markers2d_from_states, part_corners
 from .limbs2d import KINEMATIC_EDGES, N_VIEWS, LimbModel, mirror_view, wrap_angle
-from .proposals import part_log_likelihood
+from .person_region import dilate_disc
+from .proposals import inside_trapezoids, part_log_likelihood
 
 
 @dataclass(frozen=True)
@@ -80,6 +82,12 @@ class Nbp2dConfig:
     heading_speed: float = 0.9     # the view sequence's facing-follows-motion prior
     heading_sigma: float = 0.5     # (heading_log_prior): forward speed and spread (m/s)
                                    # of a walker's feet on the ground (0 speed: off)
+    edge_weight: float = 100.0     # the view sequence's occlusion edges: each candidate's
+                                   # visible outline points' mean distance (px) to image
+                                   # edges (occlusion_edge_px) times this is taken off
+                                   # its score (0: off; chosen on the walking train
+                                   # renders, dancing.toml turns it off)
+    edge_band_px: int = 3          # the image edges within this distance of the foreground
     label_sigma_px: float = 10.0   # a labelled frame's markers (--labels): each
                                    # candidate's markers scored against them by a
                                    # Gaussian of this spread (px; label_log_prior)
@@ -88,7 +96,7 @@ class Nbp2dConfig:
     #: The settings that only the choice of the view sequence reads (choose_views and
     #: its heading prior), not the per-frame inference (infer_frame).
     SEQUENCE_SETTINGS: ClassVar[tuple] = ("view_switch_cost", "motion_px", "heading_speed",
-                                          "heading_sigma", "label_sigma_px")
+                                          "heading_sigma", "label_sigma_px", "edge_weight")
 
     def per_frame_settings(self) -> dict:
         """The settings :func:`infer_frame` reads: the key of per-frame results, which
@@ -409,6 +417,65 @@ def choose_views(views: np.ndarray, scores: np.ndarray, switch_cost: float,
         move = np.sum((c[:-1, :, None] - c[1:, None, :]) ** 2, axis=(-1, -2))
         trans = trans + move / (2 * motion_px ** 2)
     return nbp.viterbi(scores, -trans)
+
+
+# ------------------------------------------------------------------ occlusion edges
+#: Distances to image edges are read up to this (px): an outline point farther from
+#: any edge is simply wrong, however far.
+EDGE_TRUNCATE_PX = 10.0
+#: Outline points per side of a part.
+EDGE_POINTS = 8
+
+
+def edge_distance_map(features, band_px: int) -> np.ndarray:
+    """Distance (px, float32 (H, W)) to the nearest Canny edge of the frame
+    (``features.edges``) within ``band_px`` of its foreground (p > 0.5): the person's
+    outline and the edges inside it, not the scene's clutter; EDGE_TRUNCATE_PX
+    everywhere when there is none."""
+    mask = np.asarray(features.fg) > 0.5
+    edges = np.asarray(features.edges, bool)
+    if band_px > 0 and mask.any():
+        edges = edges & dilate_disc(mask, band_px)
+    if not edges.any():
+        return np.full(mask.shape, EDGE_TRUNCATE_PX, np.float32)
+    return cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
+
+
+def occlusion_edge_px(distance: np.ndarray, model: LimbModel, view: int,
+                      X: np.ndarray) -> float:
+    """How far (px) a configuration's visible outline lies from the image edges.
+
+    EDGE_POINTS points along each long side of every part's trapezoid; those inside a
+    part in front of it in ``view``'s depth order (``model.occluders``) are hidden and
+    left out; the rest read ``distance`` (:func:`edge_distance_map`, nearest pixel,
+    truncated at EDGE_TRUNCATE_PX) and are averaged.
+
+    The silhouette is the same for a reading and its left/right-exchanged mirror; where
+    two limbs overlap, the edges inside it are not: the front limb's outline crosses
+    the one behind it. Of the two readings, the one whose depth order puts the right
+    limb in front explains those edges.
+
+    Parameters
+    ----------
+    distance : ndarray of shape (H, W)
+    X : ndarray of shape (10, 5)
+    """
+    c = part_corners(np.asarray(X, float))                              # (10, 4, 2)
+    s = ((np.arange(EDGE_POINTS) + 0.5) / EDGE_POINTS)[None, :, None]
+    pts = np.concatenate([c[:, None, 0] + s * (c[:, None, 1] - c[:, None, 0]),
+                          c[:, None, 3] + s * (c[:, None, 2] - c[:, None, 3])], axis=1)
+    visible = np.ones(pts.shape[:2], bool)                              # (10, 2 EDGE_POINTS)
+    for p in range(N_PARTS):
+        occ = model.occluders(view, p)
+        if occ:
+            visible[p] = ~inside_trapezoids(pts[p][None], X[occ], occ)[0]
+    q = pts[visible]
+    if len(q) == 0:
+        return EDGE_TRUNCATE_PX
+    H, W = distance.shape
+    x = np.clip(np.round(q[:, 0]).astype(int), 0, W - 1)
+    y = np.clip(np.round(q[:, 1]).astype(int), 0, H - 1)
+    return float(np.minimum(distance[y, x], EDGE_TRUNCATE_PX).mean())
 
 
 # ------------------------------------------------------------------ labelled frames

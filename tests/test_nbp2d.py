@@ -189,6 +189,8 @@ def test_nbp2d_run_through_the_cli(tmp_path):
         joint = f["beliefs/joint"][()]
         assert joint.shape == (T, 9, 10, 5) and np.isfinite(joint).all()
         assert f["done"][()].all() and f.attrs["stage"] == "nbp2d"
+        edge = f["map/edge_px"][()]              # the chosen readings' occlusion edges
+        assert edge.shape == (T,) and np.all((edge >= 0) & (edge <= 10))
         err = np.linalg.norm(f["map/markers2d"][()] - g["markers2d"][()], axis=-1).mean()
         # the colour model of the silhouette-only first pass (nbp2d.colour_weight): the
         # torso in the shirt's colour, the thighs in the trousers' (render's defaults),
@@ -285,3 +287,40 @@ def test_second_pass_proposes_as_the_recorded_config(tmp_path):
                                                       "a_setting_now_gone": 3}})
     cfg = read_proposal_config(path)
     assert cfg == ProposalConfig(n_keep=50, stride=2, foreshortening=(1.0, 0.5))
+
+
+def test_occlusion_edges_tell_which_limb_is_in_front():
+    # two crossing thighs, the left one in front: the image's edges are every outline
+    # but the right thigh's where the left one covers it. A depth order with the left
+    # thigh in front explains them all (0 px); with the right one in front, the right
+    # thigh's outline across the left one finds no edge there
+    from types import SimpleNamespace
+
+    from stages.body.state2d import part_corners
+    from stages.nbp2d import EDGE_TRUNCATE_PX, edge_distance_map, occlusion_edge_px
+    from stages.proposals import inside_trapezoids
+    X = np.array([[100.0 + 60 * p, 60.0, np.pi / 2, 100.0, 0.4] for p in range(10)])
+    X[6] = [300.0, 250.0, np.pi / 2 - 0.5, 150.0, 1.0]           # left thigh
+    X[8] = [300.0, 250.0, np.pi / 2 + 0.5, 150.0, 1.0]           # right thigh, crossing
+    H, W = 400, 800
+    edges = np.zeros((H, W), bool)
+    s = np.linspace(0, 1, 400)[:, None]
+    for p, c in enumerate(part_corners(X)):
+        for a, b in ((0, 1), (3, 2)):
+            pts = c[a] + s * (c[b] - c[a])
+            if p == 8:                                              # hidden by the left thigh
+                pts = pts[~inside_trapezoids(pts[None], X[[6]], [6])[0]]
+            ij = np.round(pts).astype(int)
+            edges[ij[:, 1], ij[:, 0]] = True
+    feats = SimpleNamespace(fg=np.ones((H, W), np.float32), edges=edges)
+    dist = edge_distance_map(feats, 3)
+    left_front = SimpleNamespace(occluders=lambda v, p: [6] if p == 8 else [])
+    right_front = SimpleNamespace(occluders=lambda v, p: [8] if p == 6 else [])
+    good, bad = (occlusion_edge_px(dist, m, 0, X) for m in (left_front, right_front))
+    assert good < 0.02, good
+    # (the mean over all 160 outline points: the few of the right thigh across the left
+    # one lie up to ~10 px from an edge)
+    assert bad > good + 0.08, (good, bad)
+    # no edges at all: every point at the truncation
+    none = edge_distance_map(SimpleNamespace(fg=feats.fg, edges=np.zeros((H, W), bool)), 3)
+    assert occlusion_edge_px(none, left_front, 0, X) == EDGE_TRUNCATE_PX
