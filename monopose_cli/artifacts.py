@@ -80,6 +80,16 @@ def file_hash(*paths: Path | str) -> str:
     return h.hexdigest()[:16]
 
 
+def array_digest(*arrays: np.ndarray) -> str:
+    """A content hash of arrays (their dtypes, shapes and bytes)."""
+    h = hashlib.sha256()
+    for a in arrays:
+        a = np.ascontiguousarray(a)
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()[:16]
+
+
 def open_artifact(path: Path | str, stage: str) -> h5py.File:
     """Open an artifact for reading, checking that it is one of ``stage``'s."""
     f = open_h5(path)

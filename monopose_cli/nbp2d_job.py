@@ -250,6 +250,10 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         d.attrs["about"] = ("the visible outline's mean distance to image edges (px, "
                             "nbp2d.occlusion_edge_px; the view sequence's edge term)")
         f.create_dataset("person", data=person)
+        if labels is not None:    # for the tracker (track_job.read_labels2d)
+            f.create_dataset("labels/frames", data=labels.frames)
+            d = f.create_dataset("labels/markers2d", data=labels.markers2d)
+            d.attrs["about"] = "the labelled frames of --labels (px; NaN: not given)"
         if colour is not None:
             d = f.create_dataset("proposals/states", data=states.astype(np.float32))
             d.attrs["about"] = ("the second pass's proposals (10 x 100 per frame): with the "

@@ -247,6 +247,15 @@ class TrackScene:
     fps: float
     jobs: int
     progress: bool
+    labels: tuple | None = None      # labelled frames (frames (L,), markers2d (L, 15, 2))
+    label_sigma_px: float = 10.0
+
+    def label_prior(self, poses: np.ndarray) -> np.ndarray:
+        """:func:`stages.track3d.label_log_prior` of candidates (T, K, 47); 0 without
+        labelled frames."""
+        if self.labels is None:
+            return np.zeros(poses.shape[:2])
+        return track3d.label_log_prior(poses, self.camera, *self.labels, self.label_sigma_px)
 
 
 def combined_track(scene: TrackScene, proposals: list, temporal, samples: np.ndarray,
@@ -292,11 +301,12 @@ def combined_track(scene: TrackScene, proposals: list, temporal, samples: np.nda
     ll = loglik.frames(poses)                                          # (T, K)
     for k, r in enumerate(runs):
         r.pose, r.log_likelihood = poses[:, k], ll[:, k]
-    path = track3d.combine_runs(poses, ll, config.motion_m_per_s / sc.fps)
+    path = track3d.combine_runs(poses, ll + sc.label_prior(poses),
+                                config.motion_m_per_s / sc.fps)
     if sc.heading is not None:
         runs, path = resolve_depth_mirror(runs, path, sc.heading, sc.camera, sc.feats,
                                           sc.person, loglik, chamfer_config, config, sc.fps,
-                                          sc.jobs, sc.progress, sc.stance)
+                                          sc.jobs, sc.progress, sc.stance, sc.label_prior)
     return track3d.pick_path(runs, path), smoothed, path
 
 
@@ -316,6 +326,18 @@ def read_axes2d(run_dir: Path, n_frames: int) -> np.ndarray | None:
             return None
         X = f["map/X"][()].astype(float)
     return endpoints_from_states(X) if np.isfinite(X).all() else None
+
+
+def read_labels2d(run_dir: Path) -> tuple[np.ndarray, np.ndarray] | None:
+    """The labelled frames nbp2d was given (``labels/frames`` (L,), ``labels/markers2d``
+    (L, 15, 2) px in nbp2d.h5), or None."""
+    path = Path(run_dir) / "nbp2d.h5"
+    if not path.exists():
+        return None
+    with h5py.File(path, "r") as f:
+        if "labels/frames" not in f:
+            return None
+        return f["labels/frames"][()].astype(int), f["labels/markers2d"][()].astype(float)
 
 
 def read_moe(run_dir: Path) -> tuple[np.ndarray, np.ndarray, str]:
@@ -343,7 +365,9 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     fps = info.fps or DEFAULT_FPS
     cfg = {"track": dataclasses.asdict(config), "chamfer": dataclasses.asdict(chamfer_config),
            "fps": fps}
-    inputs = moe_hash + artifacts.file_hash(model_path)
+    labels = read_labels2d(run_dir)
+    inputs = moe_hash + artifacts.file_hash(model_path) + (
+        "" if labels is None else "labels" + artifacts.array_digest(*labels))
     out = run_dir / OUT_NAME
     if not force and up_to_date(out, STAGE, cfg, inputs, len(expected)):
         return {"out": str(out), "frames": len(expected), "cached": True,
@@ -360,7 +384,8 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
 
     person = read_person(run_dir, len(expected))
     proposals, temporal = track3d.chain_potentials(samples, expected, rates, fps, config)
-    scene = TrackScene(camera, feats, person, stance, heading, fps, jobs, progress)
+    scene = TrackScene(camera, feats, person, stance, heading, fps, jobs, progress, labels,
+                       config.label_sigma_px)
     res, smoothed, path = combined_track(scene, proposals, temporal, samples, expected,
                                          config, chamfer_config)
     radius_scale, measured = chamfer_config.radius_scale, float("nan")
@@ -492,7 +517,7 @@ def read_heading(model_path: Path) -> track3d.Heading:
 def resolve_depth_mirror(runs: list, path: np.ndarray, heading: track3d.Heading, camera,
                          feats: list, person: np.ndarray, loglik: FrameLikelihood,
                          chamfer_config, config, fps: float, jobs: int, progress: bool,
-                         stance) -> tuple[list, np.ndarray]:
+                         stance, label_prior=None) -> tuple[list, np.ndarray]:
     """The combination again, with the depth mirror of every candidate as one more
     candidate and the heading prior on all of them.
 
@@ -505,6 +530,9 @@ def resolve_depth_mirror(runs: list, path: np.ndarray, heading: track3d.Heading,
     The combination then maximises
 
         sum_t [log phi(I_t | Y_t) + log p(v_t | f(Y_t))] - jump costs.
+
+    ``label_prior(poses (T, 2K, 47)) -> (T, 2K)``, if given, joins that sum (the
+    labelled frames, :func:`stages.track3d.label_log_prior`).
 
     Returns the runs (K mirrors appended) and the new path (T,).
     """
@@ -529,6 +557,8 @@ def resolve_depth_mirror(runs: list, path: np.ndarray, heading: track3d.Heading,
     ll = np.stack([r.log_likelihood for r in runs], 1)
     prior = track3d.track_heading_prior(heading, poses, poses[np.arange(T), path, :3],
                                         camera.centre, fps, config.heading_depth_noise)
+    if label_prior is not None:
+        prior = prior + label_prior(poses)
     return runs, track3d.combine_runs(poses, ll + prior, config.motion_m_per_s / fps)
 
 

@@ -77,6 +77,10 @@ class TrackConfig:
                                     # runs' spread; a second track doubles the time)
     width_passes: int = 2           # at most this many width measurements, each of the
                                     # track made with the width measured before
+    label_sigma_px: float = 10.0    # labelled frames (nbp2d --labels, kept in nbp2d.h5):
+                                    # the candidates' projected markers scored against
+                                    # them by a Gaussian of this spread (px) in the
+                                    # combination (label_log_prior)
     refit_root_m: float = 0.3       # the smoothed track fitted to the images once more,
                                     # root prior std (m) around it, and smoothed again
                                     # (0: off; chosen on the train renders)
@@ -524,6 +528,37 @@ def combine_runs(poses: np.ndarray, log_likelihood: np.ndarray,
     M = forward_kinematics(poses.reshape(T * K, -1)).markers.reshape(T, K, -1)
     jump = np.sum((M[:-1, :, None] - M[1:, None]) ** 2, axis=-1)      # (T-1, K from, K to)
     return nbp.viterbi(log_likelihood, -jump / (2 * motion_sigma_m ** 2))
+
+
+def label_log_prior(poses: np.ndarray, camera, frames: np.ndarray, labels: np.ndarray,
+                    sigma_px: float) -> np.ndarray:
+    """What a user's labelled frames (``--labels``) add to the candidates of
+    :func:`combine_runs`: at each labelled frame t,
+
+        - sum_m |pi(M_m(Y)) - l_m|^2 / (2 sigma_px^2)
+
+    over its given markers m (pi the camera's projection), 0 at other frames: the
+    candidate that projects onto the labels, left and right included, is taken there.
+
+    Parameters
+    ----------
+    poses : ndarray of shape (T, K, 47)
+    frames : ndarray of shape (L,), int
+    labels : ndarray of shape (L, 15, 2), px, NaN where not given
+
+    Returns
+    -------
+    ndarray of shape (T, K)
+    """
+    T, K = poses.shape[:2]
+    out = np.zeros((T, K))
+    if len(frames) == 0:
+        return out
+    m = forward_kinematics(poses[frames].reshape(len(frames) * K, -1)).markers
+    px = camera.project(m).reshape(len(frames), K, -1, 2)
+    d2 = np.sum((px - labels[:, None]) ** 2, axis=-1)                   # (L, K, 15)
+    out[frames] = -0.5 * np.nansum(d2, axis=-1) / sigma_px ** 2
+    return out
 
 
 def smooth_track(Y: np.ndarray, fps: float, smooth_s: float) -> np.ndarray:

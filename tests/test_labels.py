@@ -110,3 +110,27 @@ def test_colour_model_leaves_out_parts_not_labelled():
     model = fit_colour_model([lab], [fg], [X])
     np.testing.assert_allclose(model.means[0], [60.0, 40.0, 10.0], atol=1e-6)
     np.testing.assert_allclose(model.means[1:], np.tile(model.fg_mean, (9, 1)))
+
+
+def test_labelled_frames_in_the_trackers_combination():
+    # track3d.label_log_prior: 0 for the pose that projects onto the labels, the
+    # Gaussian's value for labels 5 px off (3, 4) on every marker; a missing marker is
+    # left out; in combine_runs the labelled frame takes the candidate that fits them
+    from stages.body.skeleton import forward_kinematics, mirror_pose
+    from stages.track3d import combine_runs, label_log_prior
+    Y, cam, _ = _seen()
+    Ym = mirror_pose(Y[None])[0]                             # left and right exchanged
+    T = 5
+    poses = np.stack([np.stack([Y, Ym])] * T)                # (T, 2, 47)
+    exact = cam.project(forward_kinematics(Y[None]).markers)[0]      # (15, 2)
+    labels = np.stack([exact, exact + [3.0, 4.0]])
+    labels[1, 2] = np.nan
+    prior = label_log_prior(poses, cam, np.array([1, 3]), labels, 10.0)
+    assert prior.shape == (T, 2) and not prior[[0, 2, 4]].any()
+    assert prior[1, 0] == pytest.approx(0.0, abs=1e-9)
+    assert prior[3, 0] == pytest.approx(-0.5 * 14 * 25 / 100)
+    assert prior[1, 1] < -10                                 # the exchanged limbs
+    ll = np.zeros((T, 2))
+    ll[:, 1] = 1.0                                           # the images favour the mirror
+    assert (combine_runs(poses, ll, 0.4) == 1).all()
+    np.testing.assert_array_equal(combine_runs(poses, ll + prior, 0.4), np.zeros(T))

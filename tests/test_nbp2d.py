@@ -257,6 +257,10 @@ def test_nbp2d_run_through_the_cli(tmp_path):
     with h5py.File(run / "nbp2d.h5") as f, h5py.File(run / "nbp2d_views.h5") as v, \
             h5py.File(seq / "truth.h5") as g:
         np.testing.assert_array_equal(f["colour/means"][()], labelled)
+        # kept for the tracker (track_job.read_labels2d)
+        np.testing.assert_array_equal(f["labels/frames"][()], [0, 2])
+        np.testing.assert_allclose(f["labels/markers2d"][()], g["markers2d"][[0, 2]],
+                                   rtol=1e-6)
         for t in (0, 2):
             cand = markers2d_from_states(v["map"][t].astype(float))      # (k, 15, 2)
             err = np.linalg.norm(cand - g["markers2d"][t], axis=-1).sum(-1)
