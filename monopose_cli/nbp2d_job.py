@@ -66,14 +66,10 @@ class Nbp2dTask:
                                                          self.proposal_config, self.colour)
             r = nbp2d.infer_frame(feats, states, scores, self.model, self.config,
                                   frame_rng(self.config.seed, t), colour_model=self.colour)
-            # each candidate's occlusion edges, for the view sequence (choose_views)
-            dist = nbp2d.edge_distance_map(feats, self.config.edge_band_px)
-            edge_px = [nbp2d.occlusion_edge_px(dist, self.model, int(v), X)
-                       for v, X in zip(r.views, r.map_states)]
             for k, v in (("views", r.views), ("scores", r.scores), ("states", r.states),
                          ("weights", r.weights), ("map", r.map_states),
                          ("posterior", r.view_posterior), ("joint", r.joint),
-                         ("proposals", states), ("edge_px", np.array(edge_px))):
+                         ("proposals", states), ("edge_px", r.edge_px)):
                 if k in out:
                     out[k].append(v)
         return {k: np.stack(v) for k, v in out.items()}

@@ -145,6 +145,24 @@ def window_margin(truncate_px: float) -> int:
     return int(np.ceil(truncate_px / 0.95)) + 2
 
 
+def distance_to(pixels: np.ndarray, fill: float) -> np.ndarray:
+    """Distance (px, float32 (H, W)) of every pixel to the nearest of ``pixels`` (bool
+    (H, W); OpenCV's 3 x 3 DIST_L2); ``fill`` everywhere when there is none."""
+    if not pixels.any():
+        return np.full(pixels.shape, fill, np.float32)
+    return cv2.distanceTransform((~pixels).astype(np.uint8), cv2.DIST_L2, 3)
+
+
+def person_edges(edges: np.ndarray, mask: np.ndarray, band_px: int) -> np.ndarray:
+    """The image edges (bool (H, W)) within ``band_px`` of the foreground ``mask``: the
+    person's outline and the edges inside it, not the scene's clutter or a shadow's
+    (all of them with ``band_px`` 0 or an empty mask)."""
+    edges = np.asarray(edges, bool)
+    if band_px > 0 and mask.any():
+        edges = edges & dilate_disc(mask, band_px)
+    return edges
+
+
 def chamfer_features(fg: np.ndarray, edges: np.ndarray, config: ChamferConfig,
                      rng: np.random.Generator,
                      region: tuple[np.ndarray, np.ndarray] | None = None) -> ChamferFeatures:
@@ -165,15 +183,9 @@ def chamfer_features(fg: np.ndarray, edges: np.ndarray, config: ChamferConfig,
     mask = (np.asarray(fg) > config.fg_threshold)
     if region is not None:
         mask = person_foreground(mask, *region)
-    if mask.any():
-        fg_dist = cv2.distanceTransform((~mask).astype(np.uint8), cv2.DIST_L2, 3)
-    else:
-        fg_dist = np.full(mask.shape, config.truncate_px, np.float32)
-    edges = np.asarray(edges, bool)
-    if config.edge_band_px > 0 and mask.any():
-        edges = edges & dilate_disc(mask, config.edge_band_px)
-    edge_dist = (cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
-                 if edges.any() else np.full(mask.shape, config.truncate_px, np.float32))
+    fg_dist = distance_to(mask, config.truncate_px)
+    edges = person_edges(edges, mask, config.edge_band_px)
+    edge_dist = distance_to(edges, config.truncate_px)
     ys, xs = np.nonzero(mask)
     k = min(config.coverage_points, len(xs))
     pick = rng.choice(len(xs), size=k, replace=False) if k else np.zeros(0, int)

@@ -33,7 +33,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import ClassVar
 
-import cv2
 import numpy as np
 from scipy.ndimage import gaussian_filter1d, median_filter
 from scipy.special import logsumexp
@@ -41,8 +40,8 @@ from scipy.special import logsumexp
 from . import nbp, union2d
 from .body.skeleton import MARKER_INDEX, N_PARTS, PART_MIRROR
 from .body.state2d import markers2d_from_states, part_corners
+from .chamfer import distance_to, person_edges
 from .limbs2d import KINEMATIC_EDGES, N_VIEWS, LimbModel, mirror_view, wrap_angle
-from .person_region import dilate_disc
 from .proposals import inside_trapezoids, part_log_likelihood
 
 
@@ -118,6 +117,9 @@ class FrameResult:
     view_posterior : ndarray of shape (8,)   p(V | I) of this frame alone
     joint : ndarray of shape (k, S, 10, 5)   whole poses drawn per candidate
                                              (:func:`joint_samples`; S may be 0)
+    edge_px : ndarray of shape (k,)          each candidate's occlusion edges
+                                             (:func:`occlusion_edge_px`), for the view
+                                             sequence
     """
 
     views: np.ndarray
@@ -127,6 +129,7 @@ class FrameResult:
     map_states: np.ndarray
     view_posterior: np.ndarray
     joint: np.ndarray
+    edge_px: np.ndarray
 
     @property
     def markers2d(self) -> np.ndarray:
@@ -368,12 +371,15 @@ def infer_frame(features, states: np.ndarray, scores: np.ndarray, model: LimbMod
     for v, score, *_ in cands:
         scores_v[v] = max(scores_v[v], score)
     post = np.exp(scores_v - logsumexp(scores_v))
+    distance = edge_distance_map(features, config.edge_band_px)
     return FrameResult(views=np.array([c[0] for c in cands]),
                        scores=np.array([c[1] for c in cands]),
                        states=np.stack([c[2] for c in cands]),
                        weights=np.stack([c[3] for c in cands]),
                        map_states=np.stack([c[4] for c in cands]), view_posterior=post,
-                       joint=np.stack([c[5] for c in cands]))
+                       joint=np.stack([c[5] for c in cands]),
+                       edge_px=np.array([occlusion_edge_px(distance, model, int(c[0]), c[4])
+                                         for c in cands]))
 
 
 def rescore(cand: tuple, features, model: LimbModel, config: Nbp2dConfig,
@@ -432,13 +438,8 @@ def edge_distance_map(features, band_px: int) -> np.ndarray:
     (``features.edges``) within ``band_px`` of its foreground (p > 0.5): the person's
     outline and the edges inside it, not the scene's clutter; EDGE_TRUNCATE_PX
     everywhere when there is none."""
-    mask = np.asarray(features.fg) > 0.5
-    edges = np.asarray(features.edges, bool)
-    if band_px > 0 and mask.any():
-        edges = edges & dilate_disc(mask, band_px)
-    if not edges.any():
-        return np.full(mask.shape, EDGE_TRUNCATE_PX, np.float32)
-    return cv2.distanceTransform((~edges).astype(np.uint8), cv2.DIST_L2, 3)
+    edges = person_edges(features.edges, np.asarray(features.fg) > 0.5, band_px)
+    return distance_to(edges, EDGE_TRUNCATE_PX)
 
 
 def occlusion_edge_px(distance: np.ndarray, model: LimbModel, view: int,

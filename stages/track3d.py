@@ -29,7 +29,7 @@ from typing import Callable, Sequence
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
 
-from . import nbp
+from . import nbp, nbp2d
 from .body import quaternion as quat
 from .body.skeleton import (GAMMA, MARKER_INDEX, THETA, Y_DIM, forward_kinematics,
                             lowest_ankle, mirrored_joints)
@@ -551,14 +551,11 @@ def label_log_prior(poses: np.ndarray, camera, frames: np.ndarray, labels: np.nd
     ndarray of shape (T, K)
     """
     T, K = poses.shape[:2]
-    out = np.zeros((T, K))
-    if len(frames) == 0:
-        return out
-    m = forward_kinematics(poses[frames].reshape(len(frames) * K, -1)).markers
-    px = camera.project(m).reshape(len(frames), K, -1, 2)
-    d2 = np.sum((px - labels[:, None]) ** 2, axis=-1)                   # (L, K, 15)
-    out[frames] = -0.5 * np.nansum(d2, axis=-1) / sigma_px ** 2
-    return out
+    px = np.zeros((T, K, len(MARKER_INDEX), 2))          # projected at labelled frames only
+    if len(frames):
+        m = forward_kinematics(poses[frames].reshape(len(frames) * K, -1)).markers
+        px[frames] = camera.project(m).reshape(len(frames), K, -1, 2)
+    return nbp2d.label_log_prior(px, frames, labels, sigma_px)   # the 2D stage's own
 
 
 def smooth_track(Y: np.ndarray, fps: float, smooth_s: float) -> np.ndarray:
