@@ -258,23 +258,12 @@ class TrackScene:
         return track3d.label_log_prior(poses, self.camera, *self.labels, self.label_sigma_px)
 
 
-def combined_track(scene: TrackScene, proposals: list, temporal, samples: np.ndarray,
-                   expected: np.ndarray, config: track3d.TrackConfig,
-                   chamfer_config: chamfer.ChamferConfig
-                   ) -> tuple[track3d.TrackResult, np.ndarray, np.ndarray]:
-    """The runs of the chain smoother, the MoE expected poses as one more candidate,
-    every candidate fitted to its frames, their combination, and with the heading
-    prior the depth mirrors' fit and the combination again.
-
-    Returns
-    -------
-    res : TrackResult
-        The combined track.
-    smoothed : ndarray of shape (T, K, 47)
-        The K candidates before the fit.
-    path : ndarray of shape (T,)
-        The candidate each frame took (K + k: the depth mirror of candidate k).
-    """
+def smoother_runs(scene: TrackScene, proposals: list, temporal, samples: np.ndarray,
+                  expected: np.ndarray, config: track3d.TrackConfig,
+                  chamfer_config: chamfer.ChamferConfig) -> list[track3d.TrackResult]:
+    """The runs of the chain smoother (``config.restarts``, in one task per worker) and,
+    with ``config.moe_candidate``, the MoE expected poses as one more candidate: the
+    candidates (K) of :func:`combine_candidates`, not yet fitted."""
     sc = scene
     loglik = FrameLikelihood(sc.camera, sc.feats, chamfer_config, sc.stance, sc.person)
     n_runs = max(config.restarts, 1)
@@ -293,6 +282,28 @@ def combined_track(scene: TrackScene, proposals: list, temporal, samples: np.nda
         particles = samples[:, np.arange(n) % samples.shape[1]]
         runs.append(track3d.TrackResult(pose=expected.astype(float), particles=particles,
                                         weights=np.full(particles.shape[:2], 1.0 / n)))
+    return runs
+
+
+def combine_candidates(scene: TrackScene, candidates: list, config: track3d.TrackConfig,
+                       chamfer_config: chamfer.ChamferConfig
+                       ) -> tuple[track3d.TrackResult, np.ndarray, np.ndarray]:
+    """Every candidate (:func:`smoother_runs`, left unchanged) fitted to its frames,
+    their combination, and with the heading prior the depth mirrors' fit and the
+    combination again.
+
+    Returns
+    -------
+    res : TrackResult
+        The combined track.
+    smoothed : ndarray of shape (T, K, 47)
+        The K candidates before the fit.
+    path : ndarray of shape (T,)
+        The candidate each frame took (K + k: the depth mirror of candidate k).
+    """
+    sc = scene
+    loglik = FrameLikelihood(sc.camera, sc.feats, chamfer_config, sc.stance, sc.person)
+    runs = [dataclasses.replace(r) for r in candidates]     # their poses are replaced
     smoothed = np.stack([r.pose for r in runs], 1)                     # (T, K, 47)
     poses = smoothed
     if config.refine_iter > 0:
@@ -386,8 +397,9 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     proposals, temporal = track3d.chain_potentials(samples, expected, rates, fps, config)
     scene = TrackScene(camera, feats, person, stance, heading, fps, jobs, progress, labels,
                        config.label_sigma_px)
-    res, smoothed, path = combined_track(scene, proposals, temporal, samples, expected,
-                                         config, chamfer_config)
+    candidates = smoother_runs(scene, proposals, temporal, samples, expected, config,
+                               chamfer_config)
+    res, smoothed, path = combine_candidates(scene, candidates, config, chamfer_config)
     radius_scale, measured = chamfer_config.radius_scale, float("nan")
     person_feats = [f for f, p in zip(feats, person) if p]
     for _ in range(config.width_passes if config.fit_width else 0):
@@ -402,8 +414,10 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
             break
         radius_scale = measured
         chamfer_config = dataclasses.replace(chamfer_config, radius_scale=radius_scale)
-        res, smoothed, path = combined_track(scene, proposals, temporal, samples, expected,
-                                             config, chamfer_config)
+        if config.width_resmooth:
+            candidates = smoother_runs(scene, proposals, temporal, samples, expected,
+                                       config, chamfer_config)
+        res, smoothed, path = combine_candidates(scene, candidates, config, chamfer_config)
     loglik = FrameLikelihood(camera, feats, chamfer_config, stance, person)
     for _ in range(config.rounds):        # alternate between the images and time
         if library is not None:

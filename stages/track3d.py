@@ -77,6 +77,9 @@ class TrackConfig:
                                     # runs' spread; a second track doubles the time)
     width_passes: int = 2           # at most this many width measurements, each of the
                                     # track made with the width measured before
+    width_resmooth: bool = True     # a track with the measured width runs the chain
+                                    # smoother again (False: only the fit to the images
+                                    # and the combination of the same runs again)
     label_sigma_px: float = 10.0    # labelled frames (nbp2d --labels, kept in nbp2d.h5):
                                     # the candidates' projected markers scored against
                                     # them by a Gaussian of this spread (px) in the

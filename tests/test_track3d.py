@@ -548,3 +548,44 @@ def test_refining_several_frames_in_one_batch_is_each_frames_own_fit():
                         for Y, f in zip(Y0[:3], frames[:3])]))
     with pytest.raises(ValueError, match="foreground samples"):
         chamfer.frame_rows(frames[1:], [1, 1, 1])
+
+
+def test_the_combination_leaves_its_candidates_for_a_width_pass():
+    # with track.width_resmooth off, a width pass fits and combines the same smoother
+    # runs again with other radii: combine_candidates must leave its candidates as
+    # they were (poses unfitted, unscored), and fit them anew with the radii it is given
+    import dataclasses
+
+    from monopose_cli.track_job import TrackScene, combine_candidates
+    from stages import render
+    from stages.features import compute_features
+
+    clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
+    frames = np.arange(4, 10, 2)
+    cam = render.default_camera(clip.Y, azimuth=60.0)
+    r = render.SequenceRenderer(clip.Y[:12], cam, clip.fps)
+    feats = []
+    for t in frames:
+        f = compute_features(r.render(int(t)).image, r.background())
+        feats.append(chamfer.chamfer_features(f.fg, f.edges, chamfer.ChamferConfig(),
+                                              np.random.default_rng(int(t))))
+    truth = clip.Y[frames]
+    aside = truth.copy()
+    aside[:, 0] += 0.08                                    # 8 cm to the side
+    candidates = [track3d.TrackResult(pose=Y.copy(), particles=np.repeat(Y[:, None], 3, 1),
+                                      weights=np.full((len(Y), 3), 1 / 3))
+                  for Y in (aside, truth)]
+    before = [dataclasses.replace(c, pose=c.pose.copy()) for c in candidates]
+    scene = TrackScene(cam, feats, np.ones(len(frames), bool), None, None, clip.fps, 1, False)
+    config = track3d.TrackConfig(refine_iter=3)
+    res, smoothed, path = combine_candidates(scene, candidates, config, chamfer.ChamferConfig())
+    for c, b in zip(candidates, before):
+        np.testing.assert_array_equal(c.pose, b.pose)
+        assert c.log_likelihood is None
+    np.testing.assert_array_equal(smoothed, np.stack([aside, truth], 1))
+    assert np.all(path == 1)                               # the true poses explain the frames
+    assert np.abs(res.pose - truth).max() > 1e-4           # ... fitted to them
+    wide = combine_candidates(scene, candidates, config,
+                              chamfer.ChamferConfig(radius_scale=1.15))
+    np.testing.assert_array_equal(wide[1], smoothed)       # the same candidates
+    assert not np.array_equal(wide[0].pose, res.pose)      # fitted with the wider radii
