@@ -183,18 +183,21 @@ def chamfer_features(fg: np.ndarray, edges: np.ndarray, config: ChamferConfig,
     mask = (np.asarray(fg) > config.fg_threshold)
     if region is not None:
         mask = person_foreground(mask, *region)
-    fg_dist = distance_to(mask, config.truncate_px)
     edges = person_edges(edges, mask, config.edge_band_px)
-    edge_dist = distance_to(edges, config.truncate_px)
     ys, xs = np.nonzero(mask)
     k = min(config.coverage_points, len(xs))
     pick = rng.choice(len(xs), size=k, replace=False) if k else np.zeros(0, int)
     pts = np.stack([xs[pick], ys[pick]], axis=-1).astype(float)   # pixel centres (OpenCV)
-    # the maps' window (one pixel at the origin when there is neither foreground nor edge)
+    # the maps' window (one pixel at the origin when there is neither foreground nor edge),
+    # and the distance transforms of the window alone (~0.2 ms each at 640 x 480 against
+    # ~3 ms for the frame): every foreground and edge pixel is in it, and the shortest
+    # 3 x 3 chamfer path between two of its pixels stays within their bounding box, so
+    # the distances are the whole frame's (to float rounding, ~1e-5 px: OpenCV's two
+    # passes add up in another order)
     rows, cols = grown_box(mask | edges, window_margin(config.truncate_px)) or \
         (slice(0, 1), slice(0, 1))
-    return ChamferFeatures(fg_dist[rows, cols].astype(np.float32),
-                           edge_dist[rows, cols].astype(np.float32), pts,
+    return ChamferFeatures(distance_to(mask[rows, cols], config.truncate_px),
+                           distance_to(edges[rows, cols], config.truncate_px), pts,
                            np.array([cols.start, rows.start], float), mask.shape)
 
 

@@ -489,6 +489,31 @@ def test_edges_away_from_the_foreground_are_left_out():
     np.testing.assert_allclose(banded[:, :40], plain[:, :40], atol=1e-6)
 
 
+def test_the_maps_window_has_the_whole_frames_distances():
+    # chamfer_features transforms only the maps' window: within it the distances must
+    # be the whole frame's (to float rounding), also for a person at the image border
+    # and edges inside and beside the silhouette
+    config = chamfer.ChamferConfig(edge_band_px=3)
+    for left in (40, 0):                                  # inside the frame; at its edge
+        fg = np.zeros((240, 320))
+        fg[20:100, left:left + 20] = 1.0
+        fg[60:64, left + 20:left + 45] = 1.0              # an arm
+        edges = np.zeros(fg.shape, bool)
+        edges[20:100, left + 10] = True                   # inside the silhouette
+        edges[20:100, left + 21] = True                   # beside it
+        edges[18, left:left + 20] = True                  # above its top, in the band
+        f = chamfer.chamfer_features(fg, edges, config, np.random.default_rng(0))
+        mask = fg > config.fg_threshold
+        whole_fg = chamfer.distance_to(mask, config.truncate_px)
+        whole_edge = chamfer.distance_to(chamfer.person_edges(edges, mask, 3),
+                                         config.truncate_px)
+        x0, y0 = f.origin.astype(int)
+        window = (slice(y0, y0 + f.fg_dist.shape[0]), slice(x0, x0 + f.fg_dist.shape[1]))
+        assert f.fg_dist.size < 0.5 * fg.size                      # a window, not the frame
+        np.testing.assert_allclose(f.fg_dist, whole_fg[window], atol=1e-4)
+        np.testing.assert_allclose(f.edge_dist, whole_edge[window], atol=1e-4)
+
+
 def test_mean_distance_and_the_poor_fit_warning(rendered):
     # the weighted mean of the three Chamfer terms: well under a pixel at the true pose,
     # many pixels for the pose moved off its silhouette; frames above POOR_FIT_PX warn
