@@ -299,7 +299,8 @@ def combine_candidates(scene: TrackScene, candidates: list, config: track3d.Trac
     smoothed : ndarray of shape (T, K, 47)
         The K candidates before the fit.
     path : ndarray of shape (T,)
-        The candidate each frame took (K + k: the depth mirror of candidate k).
+        The candidate each frame took (b K + k: reading b of candidate k,
+        :func:`other_readings`).
     """
     sc = scene
     loglik = FrameLikelihood(sc.camera, sc.feats, chamfer_config, sc.stance, sc.person)
@@ -431,8 +432,8 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     image_px = np.array([chamfer.mean_distance(res.pose[t][None], camera, feats[t],
                                                chamfer_config)[0] if person[t] else np.nan
                          for t in range(len(res.pose))])
-    write_track(out, res, cfg, inputs, fps, chosen_smoothed(smoothed, path, camera), path,
-                image_px, radius_scale, measured)
+    write_track(out, res, cfg, inputs, fps, chosen_smoothed(smoothed, path, camera, config),
+                path, image_px, radius_scale, measured)
     return {"out": str(out), "frames": len(expected), "cached": False,
             **width_summary(radius_scale, measured), **fit_summary(image_px)}
 
@@ -528,46 +529,62 @@ def read_heading(model_path: Path) -> track3d.Heading:
     return track3d.Heading(speed, sigma)
 
 
+def other_readings(config: track3d.TrackConfig, camera) -> list:
+    """The other readings of a candidate pose that the combination also weighs, each a
+    function of poses (N, 47): the depth mirror (:func:`stages.track3d.depth_mirror`)
+    and, with ``track.limb_exchanges``, the limb exchange
+    (:func:`stages.track3d.limb_exchange`). A path index b K + k (b >= 1) is reading b
+    of candidate k (K candidates)."""
+    readings = [partial(track3d.depth_mirror, camera_centre=camera.centre)]
+    if config.limb_exchanges:
+        readings.append(track3d.limb_exchange)
+    return readings
+
+
 def resolve_depth_mirror(runs: list, path: np.ndarray, heading: track3d.Heading, camera,
                          feats: list, person: np.ndarray, loglik: FrameLikelihood,
                          chamfer_config, config, fps: float, jobs: int, progress: bool,
                          stance, label_prior=None) -> tuple[list, np.ndarray]:
-    """The combination again, with the depth mirror of every candidate as one more
-    candidate and the heading prior on all of them.
+    """The combination again, with the other readings of every candidate
+    (:func:`other_readings`: its depth mirror, and its limb exchange) as more candidates
+    and the heading prior on all of them.
 
     A pose and its depth mirror (:func:`stages.track3d.depth_mirror`) explain the image
     alike, so a run may settle on either; they face opposite ways along the viewing
     ray, and the combined track's pelvis velocity, measured over ``HEADING_SMOOTH_S``,
-    tells which one moves the way it faces (:class:`stages.track3d.Heading`). Each
-    mirror, nearly fitted already, gets ``config.mirror_refine_iter`` more iterations
-    of the fit to its image (perspective makes the mirror image differ a little).
+    tells which one moves the way it faces (:class:`stages.track3d.Heading`). A pose
+    and its limb exchange face the same way; the image (occlusion-aware edges) and
+    continuity tell them apart, if anything does. Each new reading, nearly fitted
+    already, gets ``config.mirror_refine_iter`` more iterations of the fit to its image
+    (perspective, and the exchanged limbs' depths, make its image differ a little).
     The combination then maximises
 
         sum_t [log phi(I_t | Y_t) + log p(v_t | f(Y_t))] - jump costs.
 
-    ``label_prior(poses (T, 2K, 47)) -> (T, 2K)``, if given, joins that sum (the
+    ``label_prior(poses (T, BK, 47)) -> (T, BK)``, if given, joins that sum (the
     labelled frames, :func:`stages.track3d.label_log_prior`).
 
-    Returns the runs (K mirrors appended) and the new path (T,).
+    Returns the runs (the other readings' K candidates appended, reading by reading)
+    and the new path (T,).
     """
     poses = np.stack([r.pose for r in runs], 1)                          # (T, K, 47)
     T, K = poses.shape[:2]
-    fitted = track3d.normalise_pose(track3d.depth_mirror(poses.reshape(T * K, -1),
-                                                         camera.centre)).reshape(T, K, -1)
-    if config.mirror_refine_iter > 0 and config.refine_iter > 0:   # fitted as the others
-        fitted = refine_poses(fitted, camera, feats, person, chamfer_config, config, jobs,
-                              progress, stance, config.mirror_refine_iter)
-    fitted_ll = loglik.frames(fitted)                                    # (T, K)
-    mirrors = []
-    for k, r in enumerate(runs):
-        shape = r.particles.shape                                        # (T, N, 47)
-        particles = track3d.depth_mirror(r.particles.reshape(-1, shape[-1]),
-                                         camera.centre).reshape(shape)
-        mirrors.append(track3d.TrackResult(pose=fitted[:, k], particles=particles,
-                                           weights=r.weights,
-                                           log_likelihood=fitted_ll[:, k]))
-    runs = runs + mirrors
-    poses = np.concatenate([poses, fitted], 1)                           # (T, 2K, 47)
+    new_runs, new_poses = [], []
+    for reading in other_readings(config, camera):
+        fitted = track3d.normalise_pose(reading(poses.reshape(T * K, -1))).reshape(T, K, -1)
+        if config.mirror_refine_iter > 0 and config.refine_iter > 0:   # fitted as the others
+            fitted = refine_poses(fitted, camera, feats, person, chamfer_config, config,
+                                  jobs, progress, stance, config.mirror_refine_iter)
+        fitted_ll = loglik.frames(fitted)                                # (T, K)
+        for k, r in enumerate(runs):
+            shape = r.particles.shape                                    # (T, N, 47)
+            particles = reading(r.particles.reshape(-1, shape[-1])).reshape(shape)
+            new_runs.append(track3d.TrackResult(pose=fitted[:, k], particles=particles,
+                                                weights=r.weights,
+                                                log_likelihood=fitted_ll[:, k]))
+        new_poses.append(fitted)
+    runs = runs + new_runs
+    poses = np.concatenate([poses] + new_poses, 1)                       # (T, BK, 47)
     ll = np.stack([r.log_likelihood for r in runs], 1)
     prior = track3d.track_heading_prior(heading, poses, poses[np.arange(T), path, :3],
                                         camera.centre, fps, config.heading_depth_noise)
@@ -576,15 +593,17 @@ def resolve_depth_mirror(runs: list, path: np.ndarray, heading: track3d.Heading,
     return runs, track3d.combine_runs(poses, ll + prior, config.motion_m_per_s / fps)
 
 
-def chosen_smoothed(smoothed: np.ndarray, path: np.ndarray, camera) -> np.ndarray:
+def chosen_smoothed(smoothed: np.ndarray, path: np.ndarray, camera,
+                    config: track3d.TrackConfig) -> np.ndarray:
     """The chosen candidates' poses before the image fit (T, 47), from the candidates'
-    ``smoothed`` (T, K, 47): a path index K + k is the depth mirror of candidate k."""
+    ``smoothed`` (T, K, 47): a path index b K + k (b >= 1) is reading b of candidate k
+    (:func:`other_readings`)."""
     K = smoothed.shape[1]
     chosen = smoothed[np.arange(len(path)), path % K]
-    mirrored = path >= K
-    if mirrored.any():
-        chosen[mirrored] = track3d.normalise_pose(track3d.depth_mirror(chosen[mirrored],
-                                                                       camera.centre))
+    block = path // K
+    for b, reading in enumerate(other_readings(config, camera), start=1):
+        if np.any(block == b):
+            chosen[block == b] = track3d.normalise_pose(reading(chosen[block == b]))
     return chosen
 
 
@@ -597,7 +616,8 @@ def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
     the chosen candidates before the image fit, ``smoothed/run`` which candidate each
     frame took: 0 … R - 1 the smoother runs (R = ``track.restarts``), R the MoE
     expected pose (``track.moe_candidate``),
-    K + k the depth mirror of candidate k (``track.heading``; K candidates before);
+    K + k the depth mirror of candidate k (``track.heading``; K candidates before),
+    2 K + k its limb exchange (``track.limb_exchanges``);
     ``image_px`` each frame's image fit (:func:`stages.chamfer.mean_distance`);
     attributes ``radius_scale``: the body's radii times this in the reported poses' fit,
     ``measured_radius_scale``: the person's width measured in the video

@@ -60,6 +60,13 @@ class TrackConfig:
     heading_depth_noise: float = 0.1  # the track's velocity noise along the viewing ray
                                     # (m/s; train renders: rms 0.04-0.10)
     mirror_refine_iter: int = 3     # LM iterations fitting each mirrored candidate
+    limb_exchanges: bool = False    # the limb exchange of every candidate (limb_exchange)
+                                    # joins the depth mirrors in the combination (off: on
+                                    # the 15 walking train renders, track only, 926.0 ->
+                                    # 916.8 / 937.1 -> 937.4 mm summed at seeds 0 / 1,
+                                    # the side views better, 42.8 -> 37.8 and 78.7 ->
+                                    # 67.7 at seed 0, the distractor 124.4 -> 140.7, 3-12%
+                                    # more time; four dance renders 1475.7 -> 1617.1 mm)
     smooth_s: float = 0.1           # the reported track's Gaussian smoothing over time (s;
                                     # 0: off; chosen on the train renders)
     reseat_sweeps: int = 2          # the combined track's limbs re-seated on the images
@@ -397,6 +404,23 @@ def depth_mirror(Y: np.ndarray, camera_centre: np.ndarray) -> np.ndarray:
     M_n = np.eye(3) - 2 * n[:, :, None] * n[:, None, :]
     out = Y.copy()
     out[:, GAMMA] = quat.from_matrix(M_n @ quat.to_matrix(Y[:, GAMMA]) @ np.diag([1, 1, -1.0]))
+    out[:, THETA] = mirrored_joints(Y)
+    return out
+
+
+def limb_exchange(Y: np.ndarray) -> np.ndarray:
+    """Poses (N, 47) with the left and right limbs exchanged and the root kept: each
+    joint takes its mirror joint's rotation reflected (as in :func:`depth_mirror`),
+    the body's position and orientation stay.
+
+    A walker's limbs swing about its left-right axis, so the arm or leg forward and
+    the one back project almost alike whichever side is forward: seen side-on, the near
+    and far limbs cross the same silhouette; seen from the front, a limb swung toward
+    the camera foreshortens as one swung away. The image fit settles what differs; the
+    occlusion-aware edges, continuity and the labelled frames decide between the two.
+    """
+    Y = np.asarray(Y, float)
+    out = Y.copy()
     out[:, THETA] = mirrored_joints(Y)
     return out
 

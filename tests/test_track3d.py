@@ -305,6 +305,26 @@ def test_depth_mirror_reflects_the_markers_across_the_ray_plane():
     assert np.all(np.sign(np.sum(f * ray, 1)) == -np.sign(np.sum(fm * ray, 1)))
 
 
+def test_limb_exchange_swaps_the_limbs_in_the_body_frame():
+    # the root stays; in the body's own frame (pelvis at the origin, root rotation
+    # undone) each marker of the exchanged pose is its mirror marker reflected across
+    # the body's sagittal plane (local z -> -z); and the exchange is its own inverse
+    from stages.body.skeleton import MARKER_MIRROR, forward_kinematics
+    Y, cam = _walk_in_view()
+    Y = Y[::7]
+    Yx = track3d.limb_exchange(Y)
+    np.testing.assert_array_equal(Yx[:, :7], Y[:, :7])
+    def local(P):
+        R = quat.to_matrix(Y[:, 3:7])                                 # (N, 3, 3)
+        return np.einsum("nji,nmj->nmi", R, P - Y[:, None, :3])
+    M, Mx = local(forward_kinematics(Y).markers), local(forward_kinematics(Yx).markers)
+    np.testing.assert_allclose(Mx, M[:, list(MARKER_MIRROR)] * [1, 1, -1], atol=1e-9)
+    back = forward_kinematics(track3d.limb_exchange(Yx)).markers
+    np.testing.assert_allclose(back, forward_kinematics(Y).markers, atol=1e-9)
+    # a walk's limbs move: the exchange is another pose, not the same one relabelled
+    assert np.abs(Mx - M).max() > 0.2
+
+
 def test_heading_model_of_known_motions():
     # two clips walking straight at 1.2 m/s forward plus 0.3 m/s sideways, two headings:
     # s = mean(f . v) = 1.2, sigma^2 = mean |v - s f|^2 / 2 = 0.3^2 / 2
@@ -575,6 +595,23 @@ def test_refining_several_frames_in_one_batch_is_each_frames_own_fit():
         chamfer.frame_rows(frames[1:], [1, 1, 1])
 
 
+def rendered_frames(frames: np.ndarray):
+    """The walker/turn_left1 clip, a camera at 60° azimuth and the Chamfer features of
+    the given frames rendered with it."""
+    from stages import render
+    from stages.features import compute_features
+
+    clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
+    cam = render.default_camera(clip.Y, azimuth=60.0)
+    r = render.SequenceRenderer(clip.Y[:int(frames.max()) + 1], cam, clip.fps)
+    feats = []
+    for t in frames:
+        f = compute_features(r.render(int(t)).image, r.background())
+        feats.append(chamfer.chamfer_features(f.fg, f.edges, chamfer.ChamferConfig(),
+                                              np.random.default_rng(int(t))))
+    return clip, cam, feats
+
+
 def test_the_combination_leaves_its_candidates_for_a_width_pass():
     # with track.width_resmooth off, a width pass fits and combines the same smoother
     # runs again with other radii: combine_candidates must leave its candidates as
@@ -582,18 +619,9 @@ def test_the_combination_leaves_its_candidates_for_a_width_pass():
     import dataclasses
 
     from monopose_cli.track_job import TrackScene, combine_candidates
-    from stages import render
-    from stages.features import compute_features
 
-    clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
     frames = np.arange(4, 10, 2)
-    cam = render.default_camera(clip.Y, azimuth=60.0)
-    r = render.SequenceRenderer(clip.Y[:12], cam, clip.fps)
-    feats = []
-    for t in frames:
-        f = compute_features(r.render(int(t)).image, r.background())
-        feats.append(chamfer.chamfer_features(f.fg, f.edges, chamfer.ChamferConfig(),
-                                              np.random.default_rng(int(t))))
+    clip, cam, feats = rendered_frames(frames)
     truth = clip.Y[frames]
     aside = truth.copy()
     aside[:, 0] += 0.08                                    # 8 cm to the side
@@ -614,3 +642,34 @@ def test_the_combination_leaves_its_candidates_for_a_width_pass():
                               chamfer.ChamferConfig(radius_scale=1.15))
     np.testing.assert_array_equal(wide[1], smoothed)       # the same candidates
     assert not np.array_equal(wide[0].pose, res.pose)      # fitted with the wider radii
+
+
+def test_the_combination_takes_a_candidates_limb_exchange_when_the_image_says_so():
+    # one candidate per frame, the true pose's limb exchange (arms and legs swung the
+    # other way): with track.limb_exchanges its exchange, the true pose, joins the
+    # combination (path index 2K + k) and explains the frames; chosen_smoothed decodes it
+    from monopose_cli.track_job import TrackScene, chosen_smoothed, combine_candidates
+
+    frames = np.arange(20, 28)
+    clip, cam, feats = rendered_frames(frames)
+    truth = clip.Y[frames]
+    wrong = track3d.limb_exchange(truth)
+    candidates = [track3d.TrackResult(pose=wrong, particles=wrong[:, None],
+                                      weights=np.ones((len(frames), 1)))]
+    heading = track3d.Heading(0.9, 0.17)
+    scene = TrackScene(cam, feats, np.ones(len(frames), bool), None, heading, clip.fps, 1,
+                       False)
+    for exchanges, taken in ((False, {0, 1}), (True, {2})):
+        config = track3d.TrackConfig(refine_iter=0, limb_exchanges=exchanges)  # no fit
+        res, smoothed, path = combine_candidates(scene, candidates, config,
+                                                 chamfer.ChamferConfig())
+        assert set(path.tolist()) <= taken
+    np.testing.assert_allclose(chosen_smoothed(smoothed, path, cam, config),
+                               track3d.normalise_pose(truth), atol=1e-9)
+    np.testing.assert_allclose(mocap_markers(res.pose), mocap_markers(truth), atol=1e-9)
+
+
+def mocap_markers(Y: np.ndarray) -> np.ndarray:
+    """The 15 markers (N, 15, 3) m of poses Y (N, 47)."""
+    from stages.body.skeleton import forward_kinematics
+    return forward_kinematics(Y).markers
