@@ -220,7 +220,7 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         T = len(path)
         pick = lambda name: f[name][()][np.arange(T), path]
         chosen = {"states": pick("states"), "weights": pick("weights"), "map": pick("map"),
-                  "edge_px": pick("edge_px")}
+                  "edge_px": edge_px[np.arange(T), path]}
         if config.joint_samples:
             chosen["joint"] = pick("joint")
         posterior = f["posterior"][()]

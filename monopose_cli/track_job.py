@@ -250,6 +250,11 @@ class TrackScene:
     labels: tuple | None = None      # labelled frames (frames (L,), markers2d (L, 15, 2))
     label_sigma_px: float = 10.0
 
+    def likelihood(self, chamfer_config: chamfer.ChamferConfig) -> "FrameLikelihood":
+        """The frames' log phi(I_t | Y) + stance prior with these Chamfer settings."""
+        return FrameLikelihood(self.camera, self.feats, chamfer_config, self.stance,
+                               self.person)
+
     def label_prior(self, poses: np.ndarray) -> np.ndarray:
         """:func:`stages.track3d.label_log_prior` of candidates (T, K, 47); 0 without
         labelled frames."""
@@ -265,7 +270,7 @@ def smoother_runs(scene: TrackScene, proposals: list, temporal, samples: np.ndar
     with ``config.moe_candidate``, the MoE expected poses as one more candidate: the
     candidates (K) of :func:`combine_candidates`, not yet fitted."""
     sc = scene
-    loglik = FrameLikelihood(sc.camera, sc.feats, chamfer_config, sc.stance, sc.person)
+    loglik = sc.likelihood(chamfer_config)
     n_runs = max(config.restarts, 1)
     # the runs in one task per worker: the task holds every frame's features (~20 MB
     # for 76 frames), which joblib pickles once a task
@@ -303,7 +308,7 @@ def combine_candidates(scene: TrackScene, candidates: list, config: track3d.Trac
         :func:`other_readings`).
     """
     sc = scene
-    loglik = FrameLikelihood(sc.camera, sc.feats, chamfer_config, sc.stance, sc.person)
+    loglik = sc.likelihood(chamfer_config)
     runs = [dataclasses.replace(r) for r in candidates]     # their poses are replaced
     smoothed = np.stack([r.pose for r in runs], 1)                     # (T, K, 47)
     poses = smoothed
@@ -316,9 +321,7 @@ def combine_candidates(scene: TrackScene, candidates: list, config: track3d.Trac
     path = track3d.combine_runs(poses, ll + sc.label_prior(poses),
                                 config.motion_m_per_s / sc.fps)
     if sc.heading is not None:
-        runs, path = resolve_depth_mirror(runs, path, sc.heading, sc.camera, sc.feats,
-                                          sc.person, loglik, chamfer_config, config, sc.fps,
-                                          sc.jobs, sc.progress, sc.stance, sc.label_prior)
+        runs, path = resolve_readings(sc, runs, path, loglik, chamfer_config, config)
     return track3d.pick_path(runs, path), smoothed, path
 
 
@@ -419,7 +422,7 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
             candidates = smoother_runs(scene, proposals, temporal, samples, expected,
                                        config, chamfer_config)
         res, smoothed, path = combine_candidates(scene, candidates, config, chamfer_config)
-    loglik = FrameLikelihood(camera, feats, chamfer_config, stance, person)
+    loglik = scene.likelihood(chamfer_config)
     for _ in range(config.rounds):        # alternate between the images and time
         if library is not None:
             res.pose = reseat_poses(res.pose, camera, feats, person, library,
@@ -541,13 +544,12 @@ def other_readings(config: track3d.TrackConfig, camera) -> list:
     return readings
 
 
-def resolve_depth_mirror(runs: list, path: np.ndarray, heading: track3d.Heading, camera,
-                         feats: list, person: np.ndarray, loglik: FrameLikelihood,
-                         chamfer_config, config, fps: float, jobs: int, progress: bool,
-                         stance, label_prior=None) -> tuple[list, np.ndarray]:
+def resolve_readings(scene: TrackScene, runs: list, path: np.ndarray,
+                     loglik: FrameLikelihood, chamfer_config, config
+                     ) -> tuple[list, np.ndarray]:
     """The combination again, with the other readings of every candidate
     (:func:`other_readings`: its depth mirror, and its limb exchange) as more candidates
-    and the heading prior on all of them.
+    and the scene's heading prior on all of them.
 
     A pose and its depth mirror (:func:`stages.track3d.depth_mirror`) explain the image
     alike, so a run may settle on either; they face opposite ways along the viewing
@@ -561,20 +563,21 @@ def resolve_depth_mirror(runs: list, path: np.ndarray, heading: track3d.Heading,
 
         sum_t [log phi(I_t | Y_t) + log p(v_t | f(Y_t))] - jump costs.
 
-    ``label_prior(poses (T, BK, 47)) -> (T, BK)``, if given, joins that sum (the
-    labelled frames, :func:`stages.track3d.label_log_prior`).
+    The scene's labelled frames (:meth:`TrackScene.label_prior`) join that sum.
 
     Returns the runs (the other readings' K candidates appended, reading by reading)
     and the new path (T,).
     """
+    sc = scene
     poses = np.stack([r.pose for r in runs], 1)                          # (T, K, 47)
     T, K = poses.shape[:2]
     new_runs, new_poses = [], []
-    for reading in other_readings(config, camera):
+    for reading in other_readings(config, sc.camera):
         fitted = track3d.normalise_pose(reading(poses.reshape(T * K, -1))).reshape(T, K, -1)
         if config.mirror_refine_iter > 0 and config.refine_iter > 0:   # fitted as the others
-            fitted = refine_poses(fitted, camera, feats, person, chamfer_config, config,
-                                  jobs, progress, stance, config.mirror_refine_iter)
+            fitted = refine_poses(fitted, sc.camera, sc.feats, sc.person, chamfer_config,
+                                  config, sc.jobs, sc.progress, sc.stance,
+                                  config.mirror_refine_iter)
         fitted_ll = loglik.frames(fitted)                                # (T, K)
         for k, r in enumerate(runs):
             shape = r.particles.shape                                    # (T, N, 47)
@@ -586,11 +589,10 @@ def resolve_depth_mirror(runs: list, path: np.ndarray, heading: track3d.Heading,
     runs = runs + new_runs
     poses = np.concatenate([poses] + new_poses, 1)                       # (T, BK, 47)
     ll = np.stack([r.log_likelihood for r in runs], 1)
-    prior = track3d.track_heading_prior(heading, poses, poses[np.arange(T), path, :3],
-                                        camera.centre, fps, config.heading_depth_noise)
-    if label_prior is not None:
-        prior = prior + label_prior(poses)
-    return runs, track3d.combine_runs(poses, ll + prior, config.motion_m_per_s / fps)
+    prior = track3d.track_heading_prior(sc.heading, poses, poses[np.arange(T), path, :3],
+                                        sc.camera.centre, sc.fps, config.heading_depth_noise)
+    return runs, track3d.combine_runs(poses, ll + (prior + sc.label_prior(poses)),
+                                      config.motion_m_per_s / sc.fps)
 
 
 def chosen_smoothed(smoothed: np.ndarray, path: np.ndarray, camera,

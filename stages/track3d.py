@@ -402,16 +402,15 @@ def depth_mirror(Y: np.ndarray, camera_centre: np.ndarray) -> np.ndarray:
     n = Y[:, :3] - np.asarray(camera_centre, float)
     n /= np.linalg.norm(n, axis=1, keepdims=True)
     M_n = np.eye(3) - 2 * n[:, :, None] * n[:, None, :]
-    out = Y.copy()
+    out = limb_exchange(Y)                                   # the joints, then the root
     out[:, GAMMA] = quat.from_matrix(M_n @ quat.to_matrix(Y[:, GAMMA]) @ np.diag([1, 1, -1.0]))
-    out[:, THETA] = mirrored_joints(Y)
     return out
 
 
 def limb_exchange(Y: np.ndarray) -> np.ndarray:
     """Poses (N, 47) with the left and right limbs exchanged and the root kept: each
-    joint takes its mirror joint's rotation reflected (as in :func:`depth_mirror`),
-    the body's position and orientation stay.
+    joint takes its mirror joint's rotation reflected (:func:`depth_mirror` is this with
+    the root reflected too), the body's position and orientation stay.
 
     A walker's limbs swing about its left-right axis, so the arm or leg forward and
     the one back project almost alike whichever side is forward: seen side-on, the near

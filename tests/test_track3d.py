@@ -649,6 +649,7 @@ def test_the_combination_takes_a_candidates_limb_exchange_when_the_image_says_so
     # other way): with track.limb_exchanges its exchange, the true pose, joins the
     # combination (path index 2K + k) and explains the frames; chosen_smoothed decodes it
     from monopose_cli.track_job import TrackScene, chosen_smoothed, combine_candidates
+    from stages.body.skeleton import forward_kinematics
 
     frames = np.arange(20, 28)
     clip, cam, feats = rendered_frames(frames)
@@ -666,10 +667,5 @@ def test_the_combination_takes_a_candidates_limb_exchange_when_the_image_says_so
         assert set(path.tolist()) <= taken
     np.testing.assert_allclose(chosen_smoothed(smoothed, path, cam, config),
                                track3d.normalise_pose(truth), atol=1e-9)
-    np.testing.assert_allclose(mocap_markers(res.pose), mocap_markers(truth), atol=1e-9)
-
-
-def mocap_markers(Y: np.ndarray) -> np.ndarray:
-    """The 15 markers (N, 15, 3) m of poses Y (N, 47)."""
-    from stages.body.skeleton import forward_kinematics
-    return forward_kinematics(Y).markers
+    np.testing.assert_allclose(forward_kinematics(res.pose).markers,
+                               forward_kinematics(truth).markers, atol=1e-9)
