@@ -65,12 +65,11 @@ def estimate_background(frames: np.ndarray, max_frames: int = 25,
 
 
 # ------------------------------------------------------------------ foreground
-def _channel_sum(x: np.ndarray) -> np.ndarray:
-    """x[..., 0] + x[..., 1] + x[..., 2] of an (H, W, 3) image: ``x.sum(axis=2)``'s
-    values (the same order of additions), without numpy's slow reduction over a short
-    last axis."""
-    out = x[..., 0] + x[..., 1]
-    out += x[..., 2]
+def _plane_sum(planes: list) -> np.ndarray:
+    """planes[0] + planes[1] + planes[2] of three (H, W) colour planes (the order of
+    additions of an (H, W, 3) image's ``sum(axis=2)``)."""
+    out = planes[0] + planes[1]
+    out += planes[2]
     return out
 
 
@@ -143,12 +142,15 @@ def foreground_probability(frame: np.ndarray, background: np.ndarray,
     -------
     ndarray of shape (H, W), float32 in [0, 1]
     """
-    f = cv2.GaussianBlur(frame, (0, 0), 1.0).astype(np.float32) + 1.0
-    b = cv2.GaussianBlur(background, (0, 0), 1.0).astype(np.float32) + 1.0
-    gain = np.median((f[::4, ::4] / b[::4, ::4]).reshape(-1, 3), axis=0)
-    b = b * gain.clip(0.2, 5.0)
-    sf, sb = _channel_sum(f), _channel_sum(b)
-    chroma = _channel_sum(np.abs(f / sf[..., None] - b / sb[..., None]))
+    # the colour channels as separate (H, W) planes: numpy's elementwise work on an
+    # (H, W, 3) image's short last axis is several times slower
+    f = [cv2.GaussianBlur(c, (0, 0), 1.0).astype(np.float32) + 1.0 for c in cv2.split(frame)]
+    b = [cv2.GaussianBlur(c, (0, 0), 1.0).astype(np.float32) + 1.0
+         for c in cv2.split(background)]
+    gain = [np.median(fc[::4, ::4] / bc[::4, ::4]) for fc, bc in zip(f, b)]
+    b = [bc * np.clip(g, 0.2, 5.0) for bc, g in zip(b, gain)]
+    sf, sb = _plane_sum(f), _plane_sum(b)
+    chroma = _plane_sum([np.abs(fc / sf - bc / sb) for fc, bc in zip(f, b)])
     chroma *= np.minimum(sf, sb) / (np.minimum(sf, sb) + 60.0)   # dark -> unreliable
     rho = np.log(sf / sb)
     excess = np.maximum(rho - np.log(highlight_ratio), 0) + \

@@ -55,11 +55,11 @@ def body_regions(shape: tuple[int, int], ends: np.ndarray, height: float, margin
     Returns
     -------
     core : the axes drawn 0.1 height wide
-    wide : the axes dilated by ``margin * height`` px
+    wide : the pixels within ``margin * height`` px (Euclidean) of the core
     """
     core = draw_axes(shape, ends, int(round(0.1 * height)))
     r = max(int(round(margin * height)), 1)
-    return core, dilate_disc(core, r)
+    return core, within_distance(core, r)
 
 
 def grown_box(mask: np.ndarray, margin: int) -> tuple[slice, slice] | None:
@@ -83,6 +83,21 @@ def dilate_disc(mask: np.ndarray, r: int) -> np.ndarray:
         return wide
     kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
     wide[box] = cv2.dilate(mask[box].astype(np.uint8), kernel) > 0
+    return wide
+
+
+def within_distance(mask: np.ndarray, r: int) -> np.ndarray:
+    """The pixels (H, W) bool within Euclidean distance ``r`` px of ``mask`` (its
+    dilation by a disc of radius r): OpenCV's exact distance transform on the mask's
+    bounding box grown by r. For the body's wide region (r ~ 50 px) it is ~10 times
+    faster than a dilation by so large a structuring element."""
+    wide = np.zeros(mask.shape, bool)
+    box = grown_box(mask, r)
+    if box is None:
+        return wide
+    d = cv2.distanceTransform((~mask[box]).astype(np.uint8), cv2.DIST_L2,
+                              cv2.DIST_MASK_PRECISE)
+    wide[box] = d <= r
     return wide
 
 

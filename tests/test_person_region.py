@@ -99,18 +99,34 @@ def test_a_distractor_no_longer_pulls_the_coverage_term(rendered):
     assert w(cut, Y) < w(cut, shifted)
 
 
-def test_dilating_the_bounding_box_only_equals_dilating_the_whole_frame():
-    # nothing farther than r from the mask changes, so the cropped dilation must give
-    # the whole frame's pixels exactly, masks at the borders and empty ones included
-    import cv2
-    rng = np.random.default_rng(0)
-    for _ in range(200):
-        H, W = rng.integers(5, 120, 2)
+def random_masks(rng: np.random.Generator, n: int, max_side: int, max_box: int,
+                 max_r: int):
+    """n random (mask, r): up to three boxes (up to max_box px) in an image of up to
+    max_side px a side, at the borders and empty ones included, and a radius < max_r."""
+    for _ in range(n):
+        H, W = rng.integers(3, max_side, 2)
         mask = np.zeros((H, W), bool)
         for _ in range(rng.integers(0, 4)):
             y, x = rng.integers(0, H), rng.integers(0, W)
-            mask[y:y + rng.integers(1, 25), x:x + rng.integers(1, 25)] = True
-        r = int(rng.integers(1, 50))
+            mask[y:y + rng.integers(1, max_box), x:x + rng.integers(1, max_box)] = True
+        yield mask, int(rng.integers(1, max_r))
+
+
+def test_dilating_the_bounding_box_only_equals_dilating_the_whole_frame():
+    # nothing farther than r from the mask changes, so the cropped dilation must give
+    # the whole frame's pixels exactly
+    import cv2
+    for mask, r in random_masks(np.random.default_rng(0), 200, 120, 25, 50):
         kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         want = cv2.dilate(mask.astype(np.uint8), kernel) > 0
         np.testing.assert_array_equal(person_region.dilate_disc(mask, r), want)
+
+
+def test_within_distance_is_the_brute_force_disc_dilation():
+    # every pixel against every mask pixel: within r (Euclidean) of one of them
+    for mask, r in random_masks(np.random.default_rng(1), 60, 60, 8, 30):
+        ys, xs = np.mgrid[:mask.shape[0], :mask.shape[1]]
+        my, mx = np.nonzero(mask)
+        d2 = (ys[..., None] - my) ** 2 + (xs[..., None] - mx) ** 2
+        want = (d2 <= r * r).any(axis=-1) if len(my) else np.zeros(mask.shape, bool)
+        np.testing.assert_array_equal(person_region.within_distance(mask, r), want)

@@ -430,13 +430,13 @@ def test_probe_without_a_sample_counts_and_checks_as_with_one(small_seq):
         probe_video(small_seq / "big.avi", cam, max_sample=0)
 
 
-def test_channel_sum_is_numpys_sum_over_the_colour_axis():
-    # foreground_probability's per-pixel sums of three channels: the values of
+def test_plane_sum_is_numpys_sum_over_the_colour_axis():
+    # foreground_probability's per-pixel sums of three colour planes: the values of
     # x.sum(axis=2) exactly (float32 images of wide range, NaN-free)
-    from stages.features import _channel_sum
+    from stages.features import _plane_sum
     rng = np.random.default_rng(0)
     for scale in (1.0, 255.0, 1e-3):
         x = (rng.random((37, 53, 3)) * scale).astype(np.float32) + 1.0
-        np.testing.assert_array_equal(_channel_sum(x), x.sum(axis=2))
+        np.testing.assert_array_equal(_plane_sum(cv2.split(x)), x.sum(axis=2))
     x = rng.normal(size=(5, 7, 3))
-    np.testing.assert_array_equal(_channel_sum(x), x.sum(axis=2))
+    np.testing.assert_array_equal(_plane_sum([x[..., c] for c in range(3)]), x.sum(axis=2))
