@@ -219,6 +219,7 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.track.smooth_s >= 0, "track.smooth_s", "must be >= 0"),
         (cfg.track.refit_root_m >= 0, "track.refit_root_m", "must be >= 0"),
         (cfg.track.width_tolerance >= 0, "track.width_tolerance", "must be >= 0"),
+        (cfg.track.width_settle >= 0, "track.width_settle", "must be >= 0"),
         (cfg.track.width_passes >= 1, "track.width_passes", "must be >= 1"),
         (0 <= cfg.track.outlier_weight < 1, "track.outlier_weight", "must be within 0..1"),
         (cfg.track.outlier_scale >= 1, "track.outlier_scale", "must be >= 1"),

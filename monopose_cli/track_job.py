@@ -7,7 +7,8 @@ the fit of every run's poses to their frames, their combination, the depth mirro
 fit and the combination again under the heading prior; with ``track.fit_width`` the
 person's width is measured at that track (stages.body_width) and, when it is more
 than ``track.width_tolerance`` off the radii used, all of this runs again with the
-body's radii scaled to it (at most ``track.width_passes`` measurements); then
+body's radii scaled to it, until the width measured moves less than
+``track.width_settle`` (at most ``track.width_passes`` measurements); then
 ``track.rounds`` rounds of
 the combined track's limbs re-seated on the images (stages.limbs3d) and its smoothing
 over time (with one more fit to the images between two smoothings). The artifact is
@@ -19,6 +20,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import partial
 from pathlib import Path
@@ -404,24 +406,22 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     candidates = smoother_runs(scene, proposals, temporal, samples, expected, config,
                                chamfer_config)
     res, smoothed, path = combine_candidates(scene, candidates, config, chamfer_config)
-    radius_scale, measured = chamfer_config.radius_scale, float("nan")
     person_feats = [f for f, p in zip(feats, person) if p]
-    for _ in range(config.width_passes if config.fit_width else 0):
-        # the person's width measured at this track; when it differs from the radii
-        # used by more than track.width_tolerance, the whole combination again with
-        # the body's radii times it (stages.body_width; a track with too narrow radii
-        # comes too near, which makes the person measure a little narrower, so a
-        # second measurement can still move)
-        measured, _ = body_width.estimate_radius_scale(res.pose[person], camera,
-                                                       person_feats, chamfer_config)
-        if abs(measured / radius_scale - 1) <= config.width_tolerance:
-            break
-        radius_scale = measured
+
+    def measure() -> float:          # the person's width at the current track
+        return body_width.estimate_radius_scale(res.pose[person], camera, person_feats,
+                                                chamfer_config)[0]
+
+    def track_with(radius_scale: float) -> None:    # the combination with those radii
+        nonlocal chamfer_config, candidates, res, smoothed, path
         chamfer_config = dataclasses.replace(chamfer_config, radius_scale=radius_scale)
         if config.width_resmooth:
             candidates = smoother_runs(scene, proposals, temporal, samples, expected,
                                        config, chamfer_config)
         res, smoothed, path = combine_candidates(scene, candidates, config, chamfer_config)
+
+    radius_scale, measured = settle_width(measure, track_with, chamfer_config.radius_scale,
+                                          config)
     loglik = scene.likelihood(chamfer_config)
     for _ in range(config.rounds):        # alternate between the images and time
         if library is not None:
@@ -439,6 +439,32 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
                 path, image_px, radius_scale, measured)
     return {"out": str(out), "frames": len(expected), "cached": False,
             **width_summary(radius_scale, measured), **fit_summary(image_px)}
+
+
+def settle_width(measure: Callable[[], float], track_with: Callable[[float], None],
+                 radius_scale: float, config: track3d.TrackConfig) -> tuple[float, float]:
+    """The person's width by passes of measuring and tracking again (``track.fit_width``).
+
+    The width is measured at the current track (``measure()``, stages.body_width);
+    when it differs from the radii used by more than ``track.width_tolerance``, the
+    track is made again with the body's radii times it (``track_with(scale)``). A track
+    with too narrow radii comes too near, which makes the person measure a little
+    narrower, so the measurement moves again: the passes go on until it moves less
+    than ``track.width_settle``, at most ``track.width_passes`` measurements.
+
+    Returns
+    -------
+    radius_scale : the radii's scale of the last track;  measured : the last
+    measurement (NaN: none)
+    """
+    measured, tolerance = float("nan"), config.width_tolerance
+    for _ in range(config.width_passes if config.fit_width else 0):
+        measured = measure()
+        if abs(measured / radius_scale - 1) <= tolerance:
+            break
+        radius_scale, tolerance = measured, config.width_settle
+        track_with(radius_scale)
+    return radius_scale, measured
 
 
 #: A frame whose tracked pose is on average this far (px) from explaining its image
@@ -490,7 +516,7 @@ def fit_lines(r: dict) -> list[tuple[str, bool]]:
     width = ""
     if "measured_radius_scale" in r:
         width = f"; body width measured {r['measured_radius_scale']:.2f} x the model's"
-        width += (f" (tracked with {r['radius_scale']:.2f}: within track.width_tolerance)"
+        width += (f" (tracked with {r['radius_scale']:.2f}: within tolerance)"
                   if r["radius_scale"] != r["measured_radius_scale"] else " (tracked with it)")
     elif "radius_scale" in r:
         width = f"; body width {r['radius_scale']:.2f} x the model's (as configured)"
@@ -624,8 +650,8 @@ def write_track(out: Path, res: track3d.TrackResult, cfg: dict, inputs: str,
     attributes ``radius_scale``: the body's radii times this in the reported poses' fit,
     ``measured_radius_scale``: the person's width measured in the video
     (``track.fit_width``, :mod:`stages.body_width`; used when it differs from
-    ``chamfer.radius_scale`` by more than ``track.width_tolerance``; NaN: not
-    measured)."""
+    ``chamfer.radius_scale`` by more than ``track.width_tolerance``, then until it
+    moves less than ``track.width_settle``; NaN: not measured)."""
     markers = forward_kinematics(res.pose).markers * 1e3
     with artifacts.atomic_h5(out) as f:
         artifacts.stamp(f, STAGE, cfg, inputs)

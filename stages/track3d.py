@@ -82,7 +82,12 @@ class TrackConfig:
                                     # chamfer.radius_scale by more than this fraction (a
                                     # 5% wider body is tracked ~0.7% too near, within the
                                     # runs' spread; a second track doubles the time)
-    width_passes: int = 2           # at most this many width measurements, each of the
+    width_settle: float = 0.02      # once a width pass has run, passes go on until the
+                                    # width measured moves less than this fraction (a
+                                    # track too narrow comes a little too near and
+                                    # measures the person a little narrower: 1.27 at
+                                    # first, 1.32 the next time for a body 30% broader)
+    width_passes: int = 4           # at most this many width measurements, each of the
                                     # track made with the width measured before
     width_resmooth: bool = True     # a track with the measured width runs the chain
                                     # smoother again (False: only the fit to the images

@@ -669,3 +669,36 @@ def test_the_combination_takes_a_candidates_limb_exchange_when_the_image_says_so
                                track3d.normalise_pose(truth), atol=1e-9)
     np.testing.assert_allclose(forward_kinematics(res.pose).markers,
                                forward_kinematics(truth).markers, atol=1e-9)
+
+
+def test_width_passes_settle_on_the_measurements_fixed_point():
+    # a person 30% broader than the model: a track with radii rho measures
+    # m(rho) = 1.3 - 0.2 (1.3 - rho) (too narrow radii: too near, measured narrower),
+    # whose fixed point is 1.3
+    from monopose_cli.track_job import settle_width
+    used = []
+    state = {"rho": 1.0}
+
+    def measure():
+        return 1.3 - 0.2 * (1.3 - state["rho"])
+
+    def track_with(rho):
+        used.append(rho)
+        state["rho"] = rho
+
+    config = track3d.TrackConfig(width_tolerance=0.05, width_settle=0.02, width_passes=4)
+    rho, measured = settle_width(measure, track_with, 1.0, config)
+    assert used == pytest.approx([1.24, 1.288])            # 1.24 -> 1.288 -> 1.2976: settled
+    assert rho == pytest.approx(1.288) and measured == pytest.approx(1.2976)
+    # a body within the tolerance of the model is not tracked again, however the
+    # measurements would move later
+    used.clear(), state.update(rho=1.0)
+    assert settle_width(lambda: 1.04, track_with, 1.0, config) == (1.0, 1.04) and not used
+    # at most width_passes measurements, and none without fit_width
+    used.clear(), state.update(rho=1.0)
+    settle_width(lambda: 1.0 + 0.1 * (len(used) + 1), track_with, 1.0,
+                 track3d.TrackConfig(width_passes=3))
+    assert used == pytest.approx([1.1, 1.2, 1.3])
+    used.clear()
+    assert settle_width(measure, track_with, 1.0, track3d.TrackConfig(fit_width=False))[0] == 1.0
+    assert not used
