@@ -171,12 +171,36 @@ class ProposalTask:
         st = np.empty((len(frames), N_PARTS, self.config.n_keep, 5), np.float32)
         sc = np.empty((len(frames), N_PARTS, self.config.n_keep), np.float32)
         fg_px = np.empty(len(frames), np.int32)
+        masks = np.empty((len(frames), *mask_shape(self.camera)), np.uint8)
         for k, img in enumerate(imgs):
             feats = compute_features(img, self.background)
             st[k], sc[k] = proposals_from_features(feats, self.camera, self.config,
                                                    self.colour)
             fg_px[k] = int(np.count_nonzero(feats.fg > self.config.fg_min))
-        return {"states": st, "scores": sc, "foreground_px": fg_px}
+            masks[k] = pack_mask(feats.fg > MASK_THRESHOLD)
+        return {"states": st, "scores": sc, "foreground_px": fg_px,
+                "foreground_mask": masks}
+
+
+#: ``proposals.h5`` keeps each frame's foreground p(fg) > this, bit-packed (dataset
+#: ``foreground_mask``): the tracker's silhouette (chamfer.fg_threshold) without
+#: computing the foreground again.
+MASK_THRESHOLD = 0.5
+
+
+def mask_shape(camera: Camera) -> tuple[int, int]:
+    """The shape of one frame's bit-packed mask: (H, ceil(W / 8)) bytes."""
+    return camera.height, (camera.width + 7) // 8
+
+
+def pack_mask(mask: np.ndarray) -> np.ndarray:
+    """A bool mask (H, W) as bits, 8 pixels a byte along each row (H, ceil(W / 8))."""
+    return np.packbits(mask, axis=-1)
+
+
+def unpack_mask(packed: np.ndarray, width: int) -> np.ndarray:
+    """The bool mask (..., H, width) of :func:`pack_mask`'s bytes (..., H, ceil(W / 8))."""
+    return np.unpackbits(packed, axis=-1, count=width).astype(bool)
 
 
 def learn_colour(video: Path, background: np.ndarray, camera: Camera,
@@ -197,7 +221,8 @@ def run_proposals(video: Path, camera_path: Path, out_dir: Path,
                   background_path: Path | None = None,
                   config: ProposalConfig = ProposalConfig(), jobs: int = -1,
                   force: bool = False, progress: bool = True) -> dict:
-    """``RUN/proposals.h5``: states (T, 10, n_keep, 5) and scores (T, 10, n_keep).
+    """``RUN/proposals.h5``: states (T, 10, n_keep, 5) and scores (T, 10, n_keep), the
+    foreground pixel counts (T,) and masks (T, H, ceil(W / 8), bit-packed).
 
     Every input is checked before anything is written.
     """
@@ -224,8 +249,12 @@ def run_proposals(video: Path, camera_path: Path, out_dir: Path,
     out = run_per_frame(out_dir / OUT_NAME, STAGE, cfg, inputs, info.n_frames, task,
                         {"states": ((N_PARTS, n, 5), np.float32),
                          "scores": ((N_PARTS, n), np.float32),
-                         "foreground_px": ((), np.int32)},
-                        jobs=jobs, progress=progress, force=force)
+                         "foreground_px": ((), np.int32),
+                         "foreground_mask": (mask_shape(camera), np.uint8)},
+                        jobs=jobs, progress=progress, force=force,
+                        attrs={"foreground_mask": {"threshold": MASK_THRESHOLD,
+                                                   "width": camera.width}},
+                        compressed=("foreground_mask",))
     absent = frames_without_person(out, config.min_person_px)
     if absent:
         print(f"{out}: no person found in {len(absent)} of {info.n_frames} frames: "

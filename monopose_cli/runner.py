@@ -153,13 +153,15 @@ def _complete(path: Path, n_frames: int, datasets: dict) -> bool:
 
 
 def _create_partial(path: Path, stage: str, config: dict, inputs_hash: str, n_frames: int,
-                    datasets: dict, attrs: dict | None = None) -> None:
+                    datasets: dict, attrs: dict | None = None,
+                    compressed: tuple = ()) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with h5py.File(path, "w") as f:
         stamp(f, stage, config, inputs_hash)
         for name, (shape, dtype) in datasets.items():
             f.create_dataset(name, shape=(n_frames, *shape), dtype=np.dtype(dtype),
-                             chunks=(1, *shape) if n_frames else None)
+                             chunks=(1, *shape) if n_frames else None,
+                             compression="gzip" if name in compressed and n_frames else None)
             f[name].attrs.update((attrs or {}).get(name, {}))
         f.create_dataset("done", data=np.zeros(n_frames, bool))
 
@@ -168,7 +170,7 @@ def run_per_frame(out: Path, stage: str, config: dict, inputs_hash: str, n_frame
                   compute: Callable[[list[int]], dict[str, np.ndarray]],
                   datasets: dict[str, tuple[tuple, np.dtype]], jobs: int = -1,
                   chunk: int = 8, progress: bool = True, force: bool = False,
-                  attrs: dict | None = None) -> Path:
+                  attrs: dict | None = None, compressed: tuple = ()) -> Path:
     """Compute the per-frame datasets of an artifact, resumably and in parallel.
 
     Parameters
@@ -198,6 +200,8 @@ def run_per_frame(out: Path, stage: str, config: dict, inputs_hash: str, n_frame
         Recompute everything.
     attrs : dict of name -> dict, optional
         Attributes of the datasets (e.g. marker names and units).
+    compressed : tuple of names
+        Datasets stored gzip-compressed (per frame, as every dataset is chunked).
 
     Returns
     -------
@@ -225,7 +229,8 @@ def run_per_frame(out: Path, stage: str, config: dict, inputs_hash: str, n_frame
                 "of another config or inputs"
             _say(f"{part}: partial results {why}; starting over")
     if fresh:
-        _create_partial(part, stage, config, inputs_hash, n_frames, datasets, attrs)
+        _create_partial(part, stage, config, inputs_hash, n_frames, datasets, attrs,
+                        compressed)
     with h5py.File(part, "r+") as f:
         todo = np.flatnonzero(~f["done"][()])
         if len(todo) < n_frames and len(todo):

@@ -35,7 +35,7 @@ from stages.body.state2d import endpoints_from_states
 from stages.errors import InputError
 from stages.features import canny_edges, foreground_probability
 
-from . import artifacts
+from . import artifacts, proposals_job
 from .proposals_job import check_frame_count, read_frames, read_run_inputs
 from .runner import chunks_of, frame_rng, map_tasks, task_groups, up_to_date
 
@@ -55,15 +55,19 @@ class FeatureTask:
     axes: np.ndarray | None = None     # (T, 10, 2, 2) the 2D stage's part axes (px): with
                                        # chamfer.person_margin > 0 the foreground is cut
                                        # to that person (stages.person_region)
+    masks: Path | None = None          # proposals.h5 with the frames' foreground masks
+                                       # at chamfer.fg_threshold (foreground_masks)
 
     def __call__(self, frames: list[int]) -> list[chamfer.ChamferFeatures]:
         out = []
         cut = self.axes is not None and self.config.person_margin > 0
         heights = person_region.person_heights(self.axes) if cut else None
-        for t, img in zip(frames, read_frames(self.video, frames)):
+        masks = read_masks(self.masks, frames) if self.masks is not None else None
+        for k, (t, img) in enumerate(zip(frames, read_frames(self.video, frames))):
             # the Chamfer maps need the foreground and the edges only (not the part
-            # likelihoods' log ratio and its integral image, stages.features.Features)
-            fg = foreground_probability(img, self.background)
+            # likelihoods' log ratio and its integral image, stages.features.Features);
+            # the foreground as the proposals stage found it, when it kept the masks
+            fg = foreground_probability(img, self.background) if masks is None else masks[k]
             edges = canny_edges(img)
             region = None
             if cut:
@@ -75,6 +79,29 @@ class FeatureTask:
         return out
 
 
+def foreground_masks(run_dir: Path, config: chamfer.ChamferConfig) -> Path | None:
+    """``RUN/proposals.h5`` when it keeps every frame's foreground mask at the Chamfer
+    likelihood's threshold (``foreground_mask``, bit-packed: the same pixels as
+    ``p(fg) > chamfer.fg_threshold`` computed again, which the tracker then skips);
+    None for proposals made before the masks were kept, or another threshold."""
+    path = Path(run_dir) / proposals_job.OUT_NAME
+    try:
+        with h5py.File(path, "r") as f:
+            d = f.get("foreground_mask")
+            ok = d is not None and d.attrs.get("threshold") == config.fg_threshold
+    except OSError:
+        return None
+    return path if ok else None
+
+
+def read_masks(path: Path, frames: list[int]) -> np.ndarray:
+    """The bool foreground masks (n, H, W) of ``frames`` (increasing) from
+    :func:`foreground_masks`' file."""
+    with h5py.File(path, "r") as f:
+        d = f["foreground_mask"]
+        return proposals_job.unpack_mask(d[np.asarray(frames)], int(d.attrs["width"]))
+
+
 #: The person's 2D region of a frame is drawn from the 2D poses of this many frames
 #: before and after it too (one frame's misplaced limb does not cut the person).
 REGION_FRAMES = 2
@@ -82,12 +109,13 @@ REGION_FRAMES = 2
 
 def frame_features(video: Path, background: np.ndarray, n_frames: int,
                    config: chamfer.ChamferConfig, seed: int, jobs: int,
-                   progress: bool, axes: np.ndarray | None = None
-                   ) -> list[chamfer.ChamferFeatures]:
+                   progress: bool, axes: np.ndarray | None = None,
+                   masks: Path | None = None) -> list[chamfer.ChamferFeatures]:
     """:class:`stages.chamfer.ChamferFeatures` of every frame, in parallel chunks
-    (``axes``: the 2D stage's part axes (T, 10, 2, 2), see :class:`FeatureTask`)."""
+    (``axes``: the 2D stage's part axes (T, 10, 2, 2), ``masks``: the proposals' file
+    of foreground masks, see :class:`FeatureTask`)."""
     chunks = chunks_of(range(n_frames), 8)     # small enough to share out evenly
-    results = map_tasks(FeatureTask(video, background, config, seed, axes),
+    results = map_tasks(FeatureTask(video, background, config, seed, axes, masks),
                         [(c,) for c in chunks], jobs, progress, "track: features",
                         [len(c) for c in chunks])
     return [f for res in results for f in res]
@@ -392,7 +420,8 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     if out.exists() and not force:
         print(f"{out}: made with another config or inputs; recomputing", file=sys.stderr)
     feats = frame_features(video, background, info.n_frames, chamfer_config, config.seed,
-                           jobs, progress, read_axes2d(run_dir, len(expected)))
+                           jobs, progress, read_axes2d(run_dir, len(expected)),
+                           foreground_masks(run_dir, chamfer_config))
     stance = None
     if config.ground_sigma_m > 0 or config.balance_m > 0:
         predictor, _ = artifacts.load_predictor(model_path)

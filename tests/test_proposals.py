@@ -440,3 +440,35 @@ def test_plane_sum_is_numpys_sum_over_the_colour_axis():
         np.testing.assert_array_equal(_plane_sum(cv2.split(x)), x.sum(axis=2))
     x = rng.normal(size=(5, 7, 3))
     np.testing.assert_array_equal(_plane_sum([x[..., c] for c in range(3)]), x.sum(axis=2))
+
+
+def test_kept_foreground_masks_are_the_trackers_foreground(small_seq):
+    # proposals.h5 keeps each frame's p(fg) > 0.5 bit-packed (64 px a row: 8 bytes);
+    # the tracker's Chamfer features from them equal those from the foreground computed
+    # again, and a mask of another threshold is not taken
+    from monopose_cli import track_job
+    from monopose_cli.proposals_job import pack_mask, read_frames, read_run_inputs, unpack_mask
+    from stages.chamfer import ChamferConfig
+    d = small_seq
+    r = _cli(str(d / "video.avi"), "--camera", str(d / "camera.json"), "--background",
+             str(d / "background.png"), "--out", str(d / "run"), "--quiet", "--jobs", "1")
+    assert r.returncode == 0, r.stderr
+    video, camera, bg, _ = read_run_inputs(d / "run")
+    frames = read_frames(video, [0, 1, 2])
+    with h5py.File(d / "run" / "proposals.h5") as f:
+        assert f["foreground_mask"].shape == (3, 48, 8)
+        assert f["foreground_mask"].compression == "gzip"
+        kept = unpack_mask(f["foreground_mask"][()], 64)
+    want = np.stack([foreground_probability(img, bg) > 0.5 for img in frames])
+    assert want.any() and np.array_equal(kept, want)
+    odd = np.random.default_rng(0).random((5, 13)) > 0.5       # a width not of 8 px
+    assert np.array_equal(unpack_mask(pack_mask(odd), 13), odd)
+    config = ChamferConfig()
+    masks = track_job.foreground_masks(d / "run", config)
+    assert masks is not None
+    assert track_job.foreground_masks(d / "run", ChamferConfig(fg_threshold=0.6)) is None
+    a = track_job.FeatureTask(video, bg, config, 0)([0, 1, 2])
+    b = track_job.FeatureTask(video, bg, config, 0, masks=masks)([0, 1, 2])
+    for fa, fb in zip(a, b):
+        for name in ("fg_dist", "edge_dist", "fg_points", "origin"):
+            np.testing.assert_array_equal(getattr(fa, name), getattr(fb, name))
