@@ -50,18 +50,28 @@ def render_clip(out: Path, clip: str = "walker/turn_left1", fps: float = 4) -> P
     return out
 
 
-@pytest.fixture(scope="session")
-def rendered():
-    """A rendered walking frame: its true pose (47,), camera and Chamfer features."""
+def rendered_features(clip_name: str, poses, frames, render_config=None, seeds=None):
+    """A clip's poses (``poses``: an index of its frames) rendered from 60° azimuth (the
+    camera framed on the whole clip), and the Chamfer features of the renders of
+    ``frames`` (indices into those poses), frame t's coverage samples drawn with seed t
+    (or ``seeds``). Returns the clip, the camera and the features (one per frame)."""
     from stages import chamfer, mocap, render
     from stages.features import compute_features
 
-    clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
-    Y = clip.Y[:12]
+    clip = mocap.read_clip(mocap.clip_path(clip_name))
     cam = render.default_camera(clip.Y, azimuth=60.0)
-    r = render.SequenceRenderer(Y, cam, clip.fps)
-    frame = r.render(10).image
-    feats = compute_features(frame, r.background())
-    cf = chamfer.chamfer_features(feats.fg, feats.edges, chamfer.ChamferConfig(),
-                                  np.random.default_rng(0))
-    return Y[10], cam, cf
+    r = render.SequenceRenderer(clip.Y[poses], cam, clip.fps,
+                                render_config or render.RenderConfig())
+    feats = []
+    for t, seed in zip(frames, frames if seeds is None else seeds):
+        f = compute_features(r.render(int(t)).image, r.background())
+        feats.append(chamfer.chamfer_features(f.fg, f.edges, chamfer.ChamferConfig(),
+                                              np.random.default_rng(int(seed))))
+    return clip, cam, feats
+
+
+@pytest.fixture(scope="session")
+def rendered():
+    """A rendered walking frame: its true pose (47,), camera and Chamfer features."""
+    clip, cam, feats = rendered_features("walker/turn_left1", slice(0, 12), [10], seeds=[0])
+    return clip.Y[10], cam, feats[0]

@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from stages import body_width, chamfer, mocap, render
-from stages.features import compute_features
+from conftest import rendered_features
+from stages import body_width, chamfer, render
 
 
 def test_parabola_minimum_of_a_quadratic_is_exact():
@@ -21,16 +21,10 @@ def test_parabola_minimum_at_the_grid_ends():
 def _frames(girth: float, body: str = "cylinders", n: int = 3):
     """n rendered frames of a walk by a body ``girth`` times the model's width: their
     true poses (n, 47), camera and Chamfer features."""
-    clip = mocap.read_clip(mocap.clip_path("walker/turn_left0"))
-    Y = clip.Y[:40:40 // n][:n]
-    cam = render.default_camera(clip.Y, azimuth=60.0)
-    r = render.SequenceRenderer(Y, cam, clip.fps, render.RenderConfig(girth=girth, body=body))
-    feats = []
-    for t in range(n):
-        f = compute_features(r.render(t).image, r.background())
-        feats.append(chamfer.chamfer_features(f.fg, f.edges, chamfer.ChamferConfig(),
-                                              np.random.default_rng(t)))
-    return Y, cam, feats
+    poses = np.arange(0, 40, 40 // n)[:n]
+    clip, cam, feats = rendered_features("walker/turn_left0", poses, range(n),
+                                         render.RenderConfig(girth=girth, body=body))
+    return clip.Y[poses], cam, feats
 
 
 @pytest.mark.parametrize("girth", [0.85, 1.0, 1.25])

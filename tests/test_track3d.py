@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
 
+from conftest import rendered_features
 from stages import chamfer, mocap, nbp, track3d
 from stages.body import quaternion as quat
 from stages.body.skeleton import theta_slice
@@ -562,18 +563,10 @@ def test_refining_several_frames_in_one_batch_is_each_frames_own_fit():
     # samples (a batch of its own) and with frames whose map windows differ
     import dataclasses
 
-    from stages import fit2d, mocap, render
-    from stages.features import compute_features
+    from stages import fit2d
 
-    clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
-    cam = render.default_camera(clip.Y, azimuth=60.0)
-    r = render.SequenceRenderer(clip.Y[:30], cam, clip.fps)
+    clip, cam, frames = rendered_features("walker/turn_left1", slice(0, 30), (4, 16, 28))
     config = chamfer.ChamferConfig()
-    frames = []
-    for t in (4, 16, 28):
-        f = compute_features(r.render(t).image, r.background())
-        frames.append(chamfer.chamfer_features(f.fg, f.edges, config,
-                                               np.random.default_rng(t)))
     frames.append(dataclasses.replace(frames[1], fg_points=frames[1].fg_points[:50]))
     assert len({tuple(f.origin) for f in frames[:3]}) == 3      # three different windows
     rng = np.random.default_rng(3)
@@ -595,23 +588,6 @@ def test_refining_several_frames_in_one_batch_is_each_frames_own_fit():
         chamfer.frame_rows(frames[1:], [1, 1, 1])
 
 
-def rendered_frames(frames: np.ndarray):
-    """The walker/turn_left1 clip, a camera at 60° azimuth and the Chamfer features of
-    the given frames rendered with it."""
-    from stages import render
-    from stages.features import compute_features
-
-    clip = mocap.read_clip(mocap.clip_path("walker/turn_left1"))
-    cam = render.default_camera(clip.Y, azimuth=60.0)
-    r = render.SequenceRenderer(clip.Y[:int(frames.max()) + 1], cam, clip.fps)
-    feats = []
-    for t in frames:
-        f = compute_features(r.render(int(t)).image, r.background())
-        feats.append(chamfer.chamfer_features(f.fg, f.edges, chamfer.ChamferConfig(),
-                                              np.random.default_rng(int(t))))
-    return clip, cam, feats
-
-
 def test_the_combination_leaves_its_candidates_for_a_width_pass():
     # with track.width_resmooth off, a width pass fits and combines the same smoother
     # runs again with other radii: combine_candidates must leave its candidates as
@@ -621,7 +597,7 @@ def test_the_combination_leaves_its_candidates_for_a_width_pass():
     from monopose_cli.track_job import TrackScene, combine_candidates
 
     frames = np.arange(4, 10, 2)
-    clip, cam, feats = rendered_frames(frames)
+    clip, cam, feats = rendered_features("walker/turn_left1", slice(0, 9), frames)
     truth = clip.Y[frames]
     aside = truth.copy()
     aside[:, 0] += 0.08                                    # 8 cm to the side
@@ -652,7 +628,7 @@ def test_the_combination_takes_a_candidates_limb_exchange_when_the_image_says_so
     from stages.body.skeleton import forward_kinematics
 
     frames = np.arange(20, 28)
-    clip, cam, feats = rendered_frames(frames)
+    clip, cam, feats = rendered_features("walker/turn_left1", slice(0, 28), frames)
     truth = clip.Y[frames]
     wrong = track3d.limb_exchange(truth)
     candidates = [track3d.TrackResult(pose=wrong, particles=wrong[:, None],
