@@ -430,6 +430,18 @@ class PointDistances:
     bad: np.ndarray
     points: np.ndarray
 
+    def where(self, mask: np.ndarray, other: "PointDistances") -> "PointDistances":
+        """This batch's rows where ``mask`` (N,) is True, ``other``'s elsewhere."""
+        def pick(a, b):
+            m = mask.reshape(-1, *([1] * (a.ndim - 1)))
+            return np.where(m, a, b)
+        part = (None if self.coverage_part is None or other.coverage_part is None
+                else pick(self.coverage_part, other.coverage_part))
+        return PointDistances(pick(self.silhouette, other.silhouette),
+                              pick(self.edge, other.edge), pick(self.visible, other.visible),
+                              pick(self.coverage, other.coverage), part,
+                              pick(self.bad, other.bad), pick(self.points, other.points))
+
 
 def sample_offsets(config: ChamferConfig) -> np.ndarray:
     """The sample points' offsets across each part, in units of its local radius:
@@ -524,21 +536,34 @@ def _weighted_residuals(d: PointDistances, config: ChamferConfig) -> np.ndarray:
     return np.where(d.bad[:, None], config.truncate_px, np.concatenate(parts, axis=1))
 
 
+def residual_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures | FrameRows,
+                       config: ChamferConfig = ChamferConfig(),
+                       points: np.ndarray | None = None) -> PointDistances:
+    """The distances behind :func:`chamfer_residuals` and :func:`chamfer_jacobian` of
+    poses Y (N, 47): bilinear reads, each foreground sample's nearest part found."""
+    ends, radii, depth = projected_parts(np.atleast_2d(Y), camera, points,
+                                         config.radius_scale)
+    return part_distances(ends, radii, feats, config, _bilinear, depth=depth, nearest=True)
+
+
 def chamfer_residuals(Y: np.ndarray, camera: Camera, feats: ChamferFeatures | FrameRows,
                       config: ChamferConfig = ChamferConfig(),
-                      points: np.ndarray | None = None) -> np.ndarray:
+                      points: np.ndarray | None = None,
+                      distances: PointDistances | None = None) -> np.ndarray:
     """The Chamfer terms as one residual vector per pose, for least-squares refinement.
 
     Every sample point's truncated distance (bilinear, so smooth in Y), each term's
     points scaled by sqrt(weight / count) so that the squared residuals weigh the three
     terms as :func:`log_likelihood` does; occluded outline points get 0.
+    ``distances``: Y's :func:`residual_distances`, if at hand.
 
     Returns
     -------
     ndarray of shape (N, R), pixels
     """
-    return _weighted_residuals(point_distances(Y, camera, feats, config, _bilinear, points),
-                               config)
+    if distances is None:
+        distances = residual_distances(Y, camera, feats, config, points)
+    return _weighted_residuals(distances, config)
 
 
 def _sample_point_derivatives(grad: np.ndarray, ends: np.ndarray, radii: np.ndarray,
@@ -622,7 +647,8 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
                      feats: ChamferFeatures | FrameRows,
                      config: ChamferConfig = ChamferConfig(),
                      points: np.ndarray | None = None,
-                     points_steps: np.ndarray | None = None) -> np.ndarray:
+                     points_steps: np.ndarray | None = None,
+                     distances: PointDistances | None = None) -> np.ndarray:
     """The Jacobian of :func:`chamfer_residuals` by the chain rule through the parts.
 
     A residual depends on the pose only through one projected part, theta_p = (a, b,
@@ -647,6 +673,8 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
         The size of those steps.
     points, points_steps : ndarray of shape (N, 16, 3) and (N D, 16, 3), optional
         The forward-kinematics points of Y and of Y_steps, if at hand.
+    distances : PointDistances, optional
+        Y's :func:`residual_distances`, if at hand (the fit scored Y already).
 
     Returns
     -------
@@ -655,7 +683,8 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
     N, D = Y_steps.shape[:2]
     ends, radii, depth = projected_parts(Y, camera, points, config.radius_scale)
     P = ends.shape[1]
-    d0 = part_distances(ends, radii, feats, config, _bilinear, depth=depth, nearest=True)
+    d0 = distances if distances is not None else part_distances(
+        ends, radii, feats, config, _bilinear, depth=depth, nearest=True)
     theta = np.concatenate([ends.reshape(N, P, 4), radii], axis=-1)            # (N, P, 6)
     ends_s, radii_s, _ = projected_parts(Y_steps.reshape(N * D, -1), camera, points_steps,
                                          config.radius_scale)
@@ -690,13 +719,12 @@ def chamfer_jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, camera: Cam
     owner = np.concatenate([np.broadcast_to(np.repeat(np.arange(P), n_in), (N, P * n_in)),
                             np.broadcast_to(np.repeat(np.arange(P), n_out), (N, P * n_out)),
                             d0.coverage_part], axis=1)                         # (N, R)
-    # dr / d theta as a sparse (N, R, P, 6) (each residual has one owning part), so
+    # dr / d theta as a sparse (N, P, 6, R) (each residual has one owning part), so
     # that the sum over (p, k) is one batched matrix product
-    R = len(owner[0])
-    by_part = np.zeros((N, R, P, 6))
-    by_part[np.arange(N)[:, None], np.arange(R)[None], owner] = dr
-    J = np.nan_to_num(dtheta).reshape(N, D, P * 6) @ by_part.reshape(N, R, P * 6
-                                                                     ).transpose(0, 2, 1)
+    R = owner.shape[1]
+    by_part = np.zeros((N, P, 6, R))
+    by_part[np.arange(N)[:, None], owner, :, np.arange(R)[None]] = dr
+    J = np.nan_to_num(dtheta).reshape(N, D, P * 6) @ by_part.reshape(N, P * 6, R)
     return np.where(d0.bad[:, None, None] | ~np.isfinite(J), 0.0, J)
 
 

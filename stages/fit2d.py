@@ -161,8 +161,8 @@ def refine(Y0: np.ndarray, residuals, sigma_prior: np.ndarray | None = None,
                               rows)
             J_prior = np.broadcast_to(np.diag(1.0 / sigma_prior), (N, N_DOF, N_DOF))
             J = np.concatenate([J_data, J_prior], axis=2)
-        JtJ = np.einsum("nir,njr->nij", J, J)
-        Jtr = np.einsum("nir,nr->ni", J, r)
+        JtJ = J @ J.transpose(0, 2, 1)                                  # (N, 28, 28)
+        Jtr = (J @ r[..., None])[..., 0]                                # (N, 28)
         damp = mu[:, None, None] * (np.eye(N_DOF) * np.diagonal(JtJ, axis1=1, axis2=2)[:, None]
                                     + 1e-9 * np.eye(N_DOF))
         step = -np.linalg.solve(JtJ + damp, Jtr[..., None])[..., 0]
@@ -208,14 +208,36 @@ def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: flo
     -------
     ndarray of shape (N, 47)
     """
-    from .chamfer import chamfer_jacobian, chamfer_residuals
+    from .chamfer import chamfer_jacobian, chamfer_residuals, residual_distances
+
+    # The Jacobian is taken at the accepted poses, which the fit has scored already:
+    # the newest scored batch (a step accepted) or the pose accepted before (a step
+    # refused), so their distances are kept rather than computed again
+    scored: dict = {}
 
     def residuals(Y: np.ndarray, rows: np.ndarray) -> np.ndarray:
         pts = forward_kinematics(Y).points
-        r = chamfer_residuals(Y, camera, feats, config, pts) / sigma_px
+        d = residual_distances(Y, camera, feats, config, pts)
+        scored["newest"] = (Y, d)
+        r = chamfer_residuals(Y, camera, feats, config, distances=d) / sigma_px
         if prior_residuals is None:
             return r
         return np.concatenate([r, prior_residuals(Y, points=pts)], axis=1)
+
+    def known_distances(Y: np.ndarray):
+        # Y's distances row by row from the two kept batches, or None if a row is in
+        # neither (then they are computed afresh)
+        kept = [scored[k] for k in ("newest", "accepted") if k in scored]
+        found = np.zeros(len(Y), bool)
+        d = None
+        for Yk, dk in kept:
+            if Yk.shape != Y.shape:
+                continue
+            same = np.all(Yk == Y, axis=1) & ~found
+            if same.any():
+                d = dk if d is None else dk.where(same, d)
+                found |= same
+        return d if found.all() else None
 
     def jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, rows: np.ndarray
                  ) -> np.ndarray:
@@ -225,8 +247,12 @@ def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: flo
         n, D = Y_steps.shape[:2]
         flat = Y_steps.reshape(n * D, -1)
         pts, pts_s = forward_kinematics(Y).points, forward_kinematics(flat).points
+        d = known_distances(Y)
+        if d is None:
+            d = residual_distances(Y, camera, feats, config, pts)
+        scored["accepted"] = (Y, d)
         J = chamfer_jacobian(Y, Y_steps, eps, camera, feats, config, points=pts,
-                             points_steps=pts_s) / sigma_px
+                             points_steps=pts_s, distances=d) / sigma_px
         if prior_residuals is None:
             return J
         rp = prior_residuals(Y, points=pts)

@@ -218,6 +218,41 @@ def test_chamfer_jacobian_by_the_parts_equals_forward_differences(rendered):
     assert np.median(err) < 1e-3 and err.max() < 0.1, (np.median(err), err.max())
 
 
+def test_the_image_fit_reuses_distances_as_a_fresh_fit_computes_them(rendered):
+    # refine_to_image keeps the distances of the poses it scored and takes the Jacobian
+    # at the accepted ones from them: the fit must be the plain Levenberg-Marquardt that
+    # computes the residuals' distances afresh for every Jacobian, pose for pose
+    Y, cam, cf = rendered
+    from stages import fit2d
+    rng = np.random.default_rng(11)
+    Y0 = np.stack([Y] + perturbed(Y, rng)[:5])
+    sigmas = fit2d.prior_sigmas(0.3)
+
+    def residuals(P, rows):
+        return chamfer.chamfer_residuals(P, cam, cf)
+
+    def jacobian(P, P_steps, eps, rows):
+        return chamfer.chamfer_jacobian(P, P_steps, eps, cam, cf)
+
+    fresh = fit2d.refine(Y0, residuals, sigmas, 6, jacobian=jacobian)
+    kept = fit2d.refine_to_image(Y0, cam, cf, chamfer.ChamferConfig(), 1.0, 6, sigmas)
+    assert np.abs(fresh - Y0).max() > 1e-3                              # the fits move
+    np.testing.assert_allclose(kept, fresh, rtol=0, atol=1e-9)
+
+
+def test_point_distances_where_takes_rows_from_each_batch(rendered):
+    Y, cam, cf = rendered
+    rng = np.random.default_rng(2)
+    A, B = np.stack(perturbed(Y, rng)[:3]), np.stack(perturbed(Y, rng)[:3])
+    dA, dB = (chamfer.residual_distances(P, cam, cf) for P in (A, B))
+    mask = np.array([True, False, True])
+    both = dA.where(mask, dB)
+    direct = chamfer.residual_distances(np.where(mask[:, None], A, B), cam, cf)
+    for name in ("silhouette", "edge", "visible", "coverage", "coverage_part", "bad",
+                 "points"):
+        np.testing.assert_array_equal(getattr(both, name), getattr(direct, name), name)
+
+
 def test_a_depth_shifted_pose_comes_back_by_the_image_or_the_stance(rendered):
     # the true pose slid 0.3 m along its viewing ray projects almost where it was; a
     # tight prior on the root (0.3 m) holds it there against the image, the feet on the
