@@ -224,7 +224,7 @@ def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: flo
             return r
         return np.concatenate([r, prior_residuals(Y, points=pts)], axis=1)
 
-    def known_distances(Y: np.ndarray):
+    def known_distances(Y: np.ndarray) -> "PointDistances | None":
         # Y's distances row by row from the two kept batches, or None if a row is in
         # neither (then they are computed afresh)
         kept = [scored[k] for k in ("newest", "accepted") if k in scored]

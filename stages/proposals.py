@@ -553,10 +553,16 @@ def _box_scores(grid: ProposalGrid, part: int, scales: np.ndarray
 
 
 def _cell_nms(states: np.ndarray, scores: np.ndarray, cell_px: float, cell_rad: float,
-              period: float, preselect: int | None = None) -> np.ndarray:
+              period: float, preselect: int | None = None, limit: int | None = None
+              ) -> np.ndarray:
     """Indices of the best state per (u, v, phi) cell, best first (vectorised).
 
-    With ``preselect``, only the ``preselect`` best states enter (argpartition).
+    With ``preselect``, only the ``preselect`` best states enter (argpartition). With
+    ``limit``, only the first ``limit`` cells are returned, found first among the best
+    ``PREFIX_FACTOR * limit`` states: these are a prefix of the score order (ties at
+    its end included), so the cells whose best state lies in it come first, in the
+    same order as among all the states; only when the prefix holds fewer than
+    ``limit`` cells are all the states ordered.
     """
     if len(states) == 0:
         return np.zeros(0, int)
@@ -569,6 +575,27 @@ def _cell_nms(states: np.ndarray, scores: np.ndarray, cell_px: float, cell_rad: 
     kv = np.floor(st[:, 1] / cell_px).astype(np.int64) + (1 << 15)
     ka = np.round(np.mod(st[:, 2], period) / cell_rad).astype(np.int64) % nb
     key = (ku << 32) | (kv << 12) | ka
+    if limit is not None and PREFIX_FACTOR * limit < len(idx):
+        s = scores[idx]
+        threshold = np.partition(s, len(s) - PREFIX_FACTOR * limit)[len(s) -
+                                                                   PREFIX_FACTOR * limit]
+        prefix = s >= threshold                      # idx's order kept: ties as before
+        cells = _first_per_cell(key[prefix], idx[prefix], scores)
+        if len(cells) >= limit:
+            return cells[:limit]
+    cells = _first_per_cell(key, idx, scores)
+    return cells if limit is None else cells[:limit]
+
+
+#: :func:`_cell_nms` with a ``limit`` first looks for its cells among this many times
+#: ``limit`` best states (600 cells of a walking frame's 24,000 preselected part states
+#: lay among the best 2,700-4,300).
+PREFIX_FACTOR = 10
+
+
+def _first_per_cell(key: np.ndarray, idx: np.ndarray, scores: np.ndarray) -> np.ndarray:
+    """The states ``idx`` (with cell keys ``key``) in descending score order (stable:
+    ties in idx's order), and the first of each cell kept, in that order."""
     order = idx[np.argsort(-scores[idx], kind="stable")]
     _, first = np.unique(_keys_in_order(key, idx, order), return_index=True)
     return order[np.sort(first)]
@@ -613,7 +640,7 @@ def propose(features: Features, part: int, n_keep: int = 100,
     st, sc = _box_scores(grid, part, scales)
     dphi = np.pi / len(grid.angles)
     keep = _cell_nms(st, sc, 2 * grid.stride, dphi, np.pi,
-                     preselect=40 * config.rescore)[:config.rescore]
+                     preselect=40 * config.rescore, limit=config.rescore)
     cand = st[keep]
     if len(cand) == 0:   # no foreground at all: a neutral centre state
         H, W = features.shape

@@ -472,3 +472,51 @@ def test_kept_foreground_masks_are_the_trackers_foreground(small_seq):
     for fa, fb in zip(a, b):
         for name in ("fg_dist", "edge_dist", "fg_points", "origin"):
             np.testing.assert_array_equal(getattr(fa, name), getattr(fb, name))
+
+
+def test_cell_nms_keeps_each_cells_best_state_as_a_naive_scan_does():
+    # the best state of each (u, v, phi) cell, best first, against a scan of the states
+    # in descending score order (ties in index order) that keeps the first of each cell;
+    # with a limit, the prefix search must give the scan's first cells, also when scores
+    # tie and when the prefix holds too few cells (dense states, scores clustered about
+    # a point: the fallback to all states)
+    from stages.proposals import PREFIX_FACTOR, _cell_nms
+    rng = np.random.default_rng(4)
+    n = 3000
+    cell_px, cell_rad, period = 12.0, np.pi / 8, np.pi
+
+    def random_states(extent):
+        return np.column_stack([rng.uniform(0, extent, n), rng.uniform(0, extent, n),
+                                rng.uniform(-np.pi, np.pi, n), np.ones(n), np.ones(n)])
+
+    def naive(states, scores, preselect=None):
+        idx = np.arange(n)
+        if preselect is not None:
+            idx = np.argpartition(-scores, preselect)[:preselect]
+        seen, out = set(), []
+        for pos in sorted(range(len(idx)), key=lambda p: (-scores[idx[p]], p)):
+            i = idx[pos]
+            u, v = np.floor(states[i, :2] / cell_px).astype(int)
+            a = int(np.round(np.mod(states[i, 2], period) / cell_rad)) % 8
+            if (u, v, a) not in seen:
+                seen.add((u, v, a))
+                out.append(i)
+        return np.array(out)
+
+    sparse, dense = random_states(120.0), random_states(36.0)
+    near = -np.hypot(dense[:, 0] - 18, dense[:, 1] - 18)
+    for states, scores in ((sparse, rng.normal(size=n)),
+                           (sparse, np.round(rng.normal(size=n), 1)),      # ties
+                           (dense, near)):
+        full = naive(states, scores)
+        assert 50 < len(full) < n                        # cells hold several states
+        np.testing.assert_array_equal(_cell_nms(states, scores, cell_px, cell_rad, period),
+                                      full)
+        for limit in (5, 40, len(full) // PREFIX_FACTOR + 30, len(full) - 1, len(full) + 10):
+            np.testing.assert_array_equal(
+                _cell_nms(states, scores, cell_px, cell_rad, period, limit=limit),
+                full[:limit])
+        pre = naive(states, scores, preselect=2000)
+        np.testing.assert_array_equal(
+            _cell_nms(states, scores, cell_px, cell_rad, period, preselect=2000, limit=30),
+            pre[:30])
