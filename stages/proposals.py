@@ -570,20 +570,23 @@ def _cell_nms(states: np.ndarray, scores: np.ndarray, cell_px: float, cell_rad: 
     if preselect is not None and preselect < len(scores):
         idx = np.argpartition(-scores, preselect)[:preselect]
     nb = max(1, int(round(period / cell_rad)))
-    st = states[idx]
-    ku = np.floor(st[:, 0] / cell_px).astype(np.int64) + (1 << 15)
-    kv = np.floor(st[:, 1] / cell_px).astype(np.int64) + (1 << 15)
-    ka = np.round(np.mod(st[:, 2], period) / cell_rad).astype(np.int64) % nb
-    key = (ku << 32) | (kv << 12) | ka
+
+    def cell_keys(i: np.ndarray) -> np.ndarray:
+        st = states[i]
+        ku = np.floor(st[:, 0] / cell_px).astype(np.int64) + (1 << 15)
+        kv = np.floor(st[:, 1] / cell_px).astype(np.int64) + (1 << 15)
+        ka = np.round(np.mod(st[:, 2], period) / cell_rad).astype(np.int64) % nb
+        return (ku << 32) | (kv << 12) | ka
+
     if limit is not None and PREFIX_FACTOR * limit < len(idx):
         s = scores[idx]
-        threshold = np.partition(s, len(s) - PREFIX_FACTOR * limit)[len(s) -
-                                                                   PREFIX_FACTOR * limit]
-        prefix = s >= threshold                      # idx's order kept: ties as before
-        cells = _first_per_cell(key[prefix], idx[prefix], scores)
+        k = len(s) - PREFIX_FACTOR * limit
+        threshold = np.partition(s, k)[k]
+        best = idx[s >= threshold]                   # idx's order kept: ties as before
+        cells = _first_per_cell(cell_keys(best), best, scores)
         if len(cells) >= limit:
             return cells[:limit]
-    cells = _first_per_cell(key, idx, scores)
+    cells = _first_per_cell(cell_keys(idx), idx, scores)
     return cells if limit is None else cells[:limit]
 
 
