@@ -501,8 +501,9 @@ def make_grid(features: Features, config: ProposalConfig,
 def _row_spans(I: np.ndarray, xa: np.ndarray, xb: np.ndarray, y: np.ndarray) -> np.ndarray:
     """F(y) = I[y, xb] - I[y, xa]: the integral up to row y of the columns [xa, xb), so
     that the box [xa, xb) x [ya, yb) sums to F(yb) - F(ya) (flat gathers)."""
-    flat, w = I.ravel(), I.shape[1]
-    return flat[y * w + xb] - flat[y * w + xa]
+    flat = I.ravel()
+    row = y * I.shape[1]
+    return flat[row + xb] - flat[row + xa]
 
 
 def _box_scores(grid: ProposalGrid, part: int, scales: np.ndarray
