@@ -208,7 +208,8 @@ def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: flo
     -------
     ndarray of shape (N, 47)
     """
-    from .chamfer import chamfer_jacobian, chamfer_residuals, residual_distances
+    from .chamfer import (PointDistances, chamfer_jacobian, chamfer_residuals,
+                          residual_distances)
 
     # The Jacobian is taken at the accepted poses, which the fit has scored already:
     # the newest scored batch (a step accepted) or the pose accepted before (a step
@@ -224,7 +225,7 @@ def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: flo
             return r
         return np.concatenate([r, prior_residuals(Y, points=pts)], axis=1)
 
-    def known_distances(Y: np.ndarray) -> "PointDistances | None":
+    def known_distances(Y: np.ndarray) -> PointDistances | None:
         # Y's distances row by row from the two kept batches, or None if a row is in
         # neither (then they are computed afresh)
         kept = [scored[k] for k in ("newest", "accepted") if k in scored]
