@@ -203,6 +203,29 @@ def unpack_mask(packed: np.ndarray, width: int) -> np.ndarray:
     return np.unpackbits(packed, axis=-1, count=width).astype(bool)
 
 
+def foreground_masks(run_dir: Path, threshold: float) -> Path | None:
+    """``RUN/proposals.h5`` when it keeps every frame's foreground mask at ``threshold``
+    (``foreground_mask``, bit-packed: the same pixels as ``p(fg) > threshold`` computed
+    again, which a later stage then skips); None for proposals made before the masks
+    were kept, or at another threshold."""
+    path = Path(run_dir) / OUT_NAME
+    try:
+        with h5py.File(path, "r") as f:
+            d = f.get("foreground_mask")
+            ok = d is not None and d.attrs.get("threshold") == threshold
+    except OSError:
+        return None
+    return path if ok else None
+
+
+def read_masks(path: Path, frames: list[int]) -> np.ndarray:
+    """The bool foreground masks (n, H, W) of ``frames`` (increasing) from
+    :func:`foreground_masks`' file."""
+    with h5py.File(path, "r") as f:
+        d = f["foreground_mask"]
+        return unpack_mask(d[np.asarray(frames)], int(d.attrs["width"]))
+
+
 def learn_colour(video: Path, background: np.ndarray, camera: Camera,
                  config: ProposalConfig, n_frames: int) -> ColourModel:
     """First pass (§4.2 colour): silhouette-only proposals on a few frames; the pixels

@@ -56,13 +56,15 @@ class FeatureTask:
                                        # chamfer.person_margin > 0 the foreground is cut
                                        # to that person (stages.person_region)
     masks: Path | None = None          # proposals.h5 with the frames' foreground masks
-                                       # at chamfer.fg_threshold (foreground_masks)
+                                       # at chamfer.fg_threshold
+                                       # (proposals_job.foreground_masks)
 
     def __call__(self, frames: list[int]) -> list[chamfer.ChamferFeatures]:
         out = []
         cut = self.axes is not None and self.config.person_margin > 0
         heights = person_region.person_heights(self.axes) if cut else None
-        masks = read_masks(self.masks, frames) if self.masks is not None else None
+        masks = (proposals_job.read_masks(self.masks, frames) if self.masks is not None
+                 else None)
         for k, (t, img) in enumerate(zip(frames, read_frames(self.video, frames))):
             # the Chamfer maps need the foreground and the edges only (not the part
             # likelihoods' log ratio and its integral image, stages.features.Features);
@@ -77,29 +79,6 @@ class FeatureTask:
             out.append(chamfer.chamfer_features(fg, edges, self.config,
                                                 frame_rng(self.seed, t), region))
         return out
-
-
-def foreground_masks(run_dir: Path, config: chamfer.ChamferConfig) -> Path | None:
-    """``RUN/proposals.h5`` when it keeps every frame's foreground mask at the Chamfer
-    likelihood's threshold (``foreground_mask``, bit-packed: the same pixels as
-    ``p(fg) > chamfer.fg_threshold`` computed again, which the tracker then skips);
-    None for proposals made before the masks were kept, or another threshold."""
-    path = Path(run_dir) / proposals_job.OUT_NAME
-    try:
-        with h5py.File(path, "r") as f:
-            d = f.get("foreground_mask")
-            ok = d is not None and d.attrs.get("threshold") == config.fg_threshold
-    except OSError:
-        return None
-    return path if ok else None
-
-
-def read_masks(path: Path, frames: list[int]) -> np.ndarray:
-    """The bool foreground masks (n, H, W) of ``frames`` (increasing) from
-    :func:`foreground_masks`' file."""
-    with h5py.File(path, "r") as f:
-        d = f["foreground_mask"]
-        return proposals_job.unpack_mask(d[np.asarray(frames)], int(d.attrs["width"]))
 
 
 #: The person's 2D region of a frame is drawn from the 2D poses of this many frames
@@ -421,7 +400,8 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
         print(f"{out}: made with another config or inputs; recomputing", file=sys.stderr)
     feats = frame_features(video, background, info.n_frames, chamfer_config, config.seed,
                            jobs, progress, read_axes2d(run_dir, len(expected)),
-                           foreground_masks(run_dir, chamfer_config))
+                           proposals_job.foreground_masks(run_dir,
+                                                          chamfer_config.fg_threshold))
     stance = None
     if config.ground_sigma_m > 0 or config.balance_m > 0:
         predictor, _ = artifacts.load_predictor(model_path)

@@ -465,15 +465,17 @@ def sample_points(ends: np.ndarray, radii: np.ndarray, config: ChamferConfig
 
 def point_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures | FrameRows,
                     config: ChamferConfig, lookup=_lookup,
-                    points: np.ndarray | None = None, dtype=np.float64) -> PointDistances:
+                    points: np.ndarray | None = None, dtype=np.float64,
+                    nearest: bool = False) -> PointDistances:
     """Every sample point's truncated distance for poses Y (N, 47); ``lookup(map,
     points, outside, origin)`` reads the distance maps (nearest pixel, or
     :func:`_bilinear` for smooth residuals);
-    ``points``: Y's forward-kinematics points, if at hand; ``dtype``: of the
-    point-to-part distances (see :func:`part_distances`)."""
+    ``points``: Y's forward-kinematics points, if at hand; ``dtype``, ``nearest``: as
+    for :func:`part_distances`."""
     ends, radii, depth = projected_parts(np.atleast_2d(Y), camera, points,
                                          config.radius_scale)
-    return part_distances(ends, radii, feats, config, lookup, depth=depth, dtype=dtype)
+    return part_distances(ends, radii, feats, config, lookup, depth=depth, dtype=dtype,
+                          nearest=nearest)
 
 
 def part_distances(ends: np.ndarray, radii: np.ndarray, feats: ChamferFeatures | FrameRows,
@@ -541,9 +543,7 @@ def residual_distances(Y: np.ndarray, camera: Camera, feats: ChamferFeatures | F
                        points: np.ndarray | None = None) -> PointDistances:
     """The distances behind :func:`chamfer_residuals` and :func:`chamfer_jacobian` of
     poses Y (N, 47): bilinear reads, each foreground sample's nearest part found."""
-    ends, radii, depth = projected_parts(np.atleast_2d(Y), camera, points,
-                                         config.radius_scale)
-    return part_distances(ends, radii, feats, config, _bilinear, depth=depth, nearest=True)
+    return point_distances(Y, camera, feats, config, _bilinear, points, nearest=True)
 
 
 def chamfer_residuals(Y: np.ndarray, camera: Camera, feats: ChamferFeatures | FrameRows,

@@ -226,18 +226,13 @@ def refine_to_image(Y0: np.ndarray, camera: Camera, feats, config, sigma_px: flo
         return np.concatenate([r, prior_residuals(Y, points=pts)], axis=1)
 
     def known_distances(Y: np.ndarray) -> PointDistances | None:
-        # Y's distances row by row from the two kept batches, or None if a row is in
-        # neither (then they are computed afresh)
-        kept = [scored[k] for k in ("newest", "accepted") if k in scored]
-        found = np.zeros(len(Y), bool)
-        d = None
-        for Yk, dk in kept:
-            if Yk.shape != Y.shape:
-                continue
-            same = np.all(Yk == Y, axis=1) & ~found
-            if same.any():
-                d = dk if d is None else dk.where(same, d)
-                found |= same
+        # Y's distances row by row from the two kept batches (a pose in both has the
+        # same distances in both), or None if a row is in neither
+        d, found = None, np.zeros(len(Y), bool)
+        for Yk, dk in (scored[k] for k in ("accepted", "newest") if k in scored):
+            same = np.all(Yk == Y, axis=1)
+            d = dk if d is None else dk.where(same, d)
+            found |= same
         return d if found.all() else None
 
     def jacobian(Y: np.ndarray, Y_steps: np.ndarray, eps: float, rows: np.ndarray

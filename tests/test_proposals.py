@@ -447,7 +447,8 @@ def test_kept_foreground_masks_are_the_trackers_foreground(small_seq):
     # the tracker's Chamfer features from them equal those from the foreground computed
     # again, and a mask of another threshold is not taken
     from monopose_cli import track_job
-    from monopose_cli.proposals_job import pack_mask, read_frames, read_run_inputs, unpack_mask
+    from monopose_cli.proposals_job import (foreground_masks, pack_mask, read_frames,
+                                            read_run_inputs, unpack_mask)
     from stages.chamfer import ChamferConfig
     d = small_seq
     r = _cli(str(d / "video.avi"), "--camera", str(d / "camera.json"), "--background",
@@ -464,9 +465,9 @@ def test_kept_foreground_masks_are_the_trackers_foreground(small_seq):
     odd = np.random.default_rng(0).random((5, 13)) > 0.5       # a width not of 8 px
     assert np.array_equal(unpack_mask(pack_mask(odd), 13), odd)
     config = ChamferConfig()
-    masks = track_job.foreground_masks(d / "run", config)
+    masks = foreground_masks(d / "run", config.fg_threshold)
     assert masks is not None
-    assert track_job.foreground_masks(d / "run", ChamferConfig(fg_threshold=0.6)) is None
+    assert foreground_masks(d / "run", ChamferConfig(fg_threshold=0.6).fg_threshold) is None
     a = track_job.FeatureTask(video, bg, config, 0)([0, 1, 2])
     b = track_job.FeatureTask(video, bg, config, 0, masks=masks)([0, 1, 2])
     for fa, fb in zip(a, b):
