@@ -48,16 +48,19 @@ def relative_state(Xa: np.ndarray, Xb: np.ndarray) -> np.ndarray:
     return np.moveaxis(relative_rows(Xa, Xb), 0, -1)
 
 
-def relative_rows(Xa: np.ndarray, Xb: np.ndarray) -> np.ndarray:
+def relative_rows(Xa: np.ndarray, Xb: np.ndarray, dtype=np.float64) -> np.ndarray:
     """:func:`relative_state` with the five components first: shape (5,) + broadcast(...)
-    (what a (C 5, 5) x (5, N) product over many pairs wants)."""
+    (what a (C 5, 5) x (5, N) product over many pairs wants), computed in float64 and
+    stored as ``dtype`` (float32: each row rounded once, as ``astype`` would)."""
     du, dv = Xb[..., 0] - Xa[..., 0], Xb[..., 1] - Xa[..., 1]
     c, s = np.cos(Xa[..., 2]), np.sin(Xa[..., 2])
-    return np.stack([(c * du + s * dv) / Xa[..., 3],
-                     (-s * du + c * dv) / Xa[..., 3],
-                     wrap_angle(Xb[..., 2] - Xa[..., 2]),
-                     np.log(Xb[..., 3] / Xa[..., 3]),
-                     np.broadcast_to(Xb[..., 4], du.shape)])
+    out = np.empty((REL_DIM,) + du.shape, dtype)
+    out[0] = (c * du + s * dv) / Xa[..., 3]
+    out[1] = (-s * du + c * dv) / Xa[..., 3]
+    out[2] = wrap_angle(Xb[..., 2] - Xa[..., 2])
+    out[3] = np.log(Xb[..., 3] / Xa[..., 3])
+    out[4] = Xb[..., 4]
+    return out
 
 
 def compose_state(Xa: np.ndarray, r: np.ndarray) -> np.ndarray:
@@ -175,7 +178,7 @@ class LimbConditional:
         c. In float32, in blocks of pairs that stay in the cache.
         """
         n, m = len(x_from), len(x_to)
-        r = relative_rows(x_from[:, None], x_to[None]).astype(np.float32)     # (5, n, m)
+        r = relative_rows(x_from[:, None], x_to[None], np.float32)            # (5, n, m)
         r = r.reshape(REL_DIM, n * m)
         lp = np.empty(n * m, np.float32)
         for s in range(0, n * m, self.BLOCK):

@@ -143,7 +143,8 @@ def inside_trapezoids(points: np.ndarray, occluders: np.ndarray,
 
     Parameters
     ----------
-    points : ndarray of shape (n, P, 2)
+    points : ndarray of shape (n, P, 2), or (1, P, 2) for the same points for every
+        set of occluders
     occluders : ndarray of shape (m, 5) or (n, m, 5)
     occluder_parts : sequence of m part indices
 
@@ -152,24 +153,34 @@ def inside_trapezoids(points: np.ndarray, occluders: np.ndarray,
     ndarray of shape (n, P), bool
     """
     occ = np.asarray(occluders, float)
-    if occ.ndim == 2:
-        occ = np.broadcast_to(occ, (points.shape[0],) + occ.shape)
+    occ = occ if occ.ndim == 3 else occ[None]                             # (n|1, m, 5)
     parts = np.asarray(occluder_parts, int)
-    # x and y apart, and the m occluders OR-ed in turn: numpy is slow on a short last
-    # axis (strided element-wise work, reductions)
-    dx = points[:, :, None, 0] - occ[:, None, :, 0]                        # (n,P,m)
-    dy = points[:, :, None, 1] - occ[:, None, :, 1]
-    cs, sn = np.cos(occ[:, None, :, 2]), np.sin(occ[:, None, :, 2])
-    along = dx * cs + dy * sn
-    across = -dx * sn + dy * cs
-    half = 0.5 * occ[:, None, :, 3] * occ[:, None, :, 4] * PART_LENGTHS[parts]
-    tt = np.clip(along / np.maximum(half, 1e-9), -1, 1)
-    r = occ[:, None, :, 3] * (PART_RADII[parts, 0] + (PART_RADII[parts, 1] -
-                                                      PART_RADII[parts, 0]) * (tt + 1) / 2)
-    inside = (np.abs(along) <= half) & (np.abs(across) <= r)               # (n,P,m)
-    out = np.zeros(inside.shape[:2], bool)
-    for k in range(inside.shape[-1]):
-        out |= inside[..., k]
+    m = occ.shape[1]
+    # each occluder's frame, for all points in one product [x y 1] M: along its axis
+    # a = (cos phi, sin phi), (p - c) . a, and across it, (p - c) . (-sin phi, cos phi)
+    cs, sn = np.cos(occ[..., 2]), np.sin(occ[..., 2])                    # (n|1, m)
+    M = np.empty((len(occ), 3, 2 * m))
+    M[:, 0, :m], M[:, 1, :m], M[:, 2, :m] = cs, sn, -(occ[..., 0] * cs + occ[..., 1] * sn)
+    M[:, 0, m:], M[:, 1, m:], M[:, 2, m:] = -sn, cs, occ[..., 0] * sn - occ[..., 1] * cs
+    n, P = points.shape[:2]
+    h = np.empty((n, 3, P))                                               # [x y 1]^T
+    h[:, 0], h[:, 1], h[:, 2] = points[..., 0], points[..., 1], 1.0
+    Mt = np.swapaxes(M, 1, 2)                                             # (n|1, 2m, 3)
+    if len(occ) == 1:         # one set of occluders for all: a single (2m, 3) x (3, n P)
+        frame = (Mt[0] @ np.moveaxis(h, 1, 0).reshape(3, n * P)).reshape(2 * m, n, P)
+    else:
+        frame = np.moveaxis(Mt @ h, 1, 0)                                 # (2m, n, P)
+    # inside: |along| <= half length, and |across| <= the radius there, which is
+    # linear along the axis: r = s (R0 + R1) / 2 + s (R1 - R0) / 2 along / half
+    half = 0.5 * occ[..., 3] * occ[..., 4] * PART_LENGTHS[parts]          # (n|1, m)
+    mid = occ[..., 3] * (PART_RADII[parts, 0] + PART_RADII[parts, 1]) / 2
+    slope = occ[..., 3] * (PART_RADII[parts, 1] - PART_RADII[parts, 0]) / 2 / \
+        np.maximum(half, 1e-9)
+    out = np.zeros(frame.shape[1:], bool)
+    for k in range(m):        # the m occluders OR-ed in turn (numpy is slow on a short
+        along, across = frame[k], frame[m + k]                           # last axis)
+        out |= (np.abs(along) <= half[:, k:k + 1]) & \
+            (np.abs(across) <= mid[:, k:k + 1] + slope[:, k:k + 1] * along)
     return out
 
 

@@ -58,15 +58,23 @@ def union_log_likelihood(features: Features, X: np.ndarray) -> float:
     """
     H, W = features.shape
     X = np.asarray(X, float)
-    P = part_corners(X).reshape(-1, 2)
-    lo = np.clip(np.floor(P.min(0)).astype(int), 0, [W, H])
-    hi = np.clip(np.ceil(P.max(0)).astype(int) + 1, 0, [W, H])
-    if np.any(hi <= lo):
+    corners = part_corners(X)                                             # (10, 4, 2)
+    lo = np.clip(np.floor(corners.min(1)).astype(int), 0, [W, H])        # (10, 2) x, y
+    hi = np.clip(np.ceil(corners.max(1)).astype(int) + 1, 0, [W, H])
+    x0, y0 = lo.min(0)
+    x1, y1 = hi.max(0)
+    if x1 <= x0 or y1 <= y0:
         return 0.0
-    ys, xs = np.mgrid[lo[1]:hi[1], lo[0]:hi[0]]
-    pts = np.stack([xs.ravel(), ys.ravel()], axis=-1).astype(float)[None]   # (1, P, 2)
-    inside = inside_trapezoids(pts, X[None], range(N_PARTS))[0]
-    return float(features.log_ratio[ys.ravel()[inside], xs.ravel()[inside]].sum()) / KAPPA
+    # the pixel centres of the parts' bounding box, each tested against the parts whose
+    # own bounding box holds it (a trapezoid lies within its corners' box)
+    inside = np.zeros((y1 - y0, x1 - x0), bool)
+    for p, ((a0, b0), (a1, b1)) in enumerate(zip(lo, hi)):
+        if a1 > a0 and b1 > b0:
+            ys, xs = np.mgrid[b0:b1, a0:a1]
+            pts = np.stack([xs.ravel(), ys.ravel()], axis=-1).astype(float)[None]
+            inside[b0 - y0:b1 - y0, a0 - x0:a1 - x0] |= inside_trapezoids(
+                pts, X[p:p + 1], [p])[0].reshape(b1 - b0, a1 - a0)
+    return float(features.log_ratio[y0:y1, x0:x1][inside].sum()) / KAPPA
 
 
 def kinematic_score(model: LimbModel, view: int, X: np.ndarray) -> float:
@@ -442,10 +450,13 @@ def _best_limb_pair(model: LimbModel, view: int, candidates: list, pairwise: dic
                                       mask, features, weight, grids, k)
     lost = 0.0                 # (n1, n2): limb 2's free pixels under limb 1's placements
     for pts, g in free2:
-        n2, Q = g.shape
-        under = inside_trapezoids(np.broadcast_to(pts.reshape(1, n2 * Q, 2),
-                                                  (len(S1), n2 * Q, 2)), S1, l1)
-        lost = lost + (g[None] * under.reshape(len(S1), n2, Q)).sum(2)
+        # only the points that newly cover something (g != 0) can lose it: those of
+        # placement b, under placement a of limb 1, sum to lost[a, b] = (under G)[a, b]
+        b, q = np.nonzero(g)
+        under = inside_trapezoids(pts[b, q][None], S1, l1)              # (n1, nonzero)
+        G = np.zeros((len(b), len(g)))
+        G[np.arange(len(b)), b] = g[b, q]
+        lost = lost + under @ G
     total = s1[:, None] + s2[None] - lost
     a, b = np.unravel_index(np.argmax(total), total.shape)
     return np.vstack([S1[a], S2[b]]), float(total[a, b] - total[0, 0])

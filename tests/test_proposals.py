@@ -116,6 +116,50 @@ def test_occluded_points_are_ignored():
     assert part_log_likelihood(f2, back[None], 6, back[None], [0])[0] == 0
 
 
+def _inside_convex(points, corners):
+    """Naive reference: whether points (P, 2) lie inside the convex polygon of corners
+    (4, 2) in order, by the sign of the cross product on every side, and how far (px)
+    each lies from the nearest side's line."""
+    side = np.roll(corners, -1, 0) - corners                             # (4, 2)
+    rel = points[:, None] - corners[None]                                # (P, 4, 2)
+    cross = side[None, :, 0] * rel[..., 1] - side[None, :, 1] * rel[..., 0]
+    cross /= np.hypot(side[:, 0], side[:, 1])[None]
+    sign = np.sign(np.sum(cross, 1, keepdims=True))                     # the hull's side
+    return np.all(cross * sign >= 0, 1), np.abs(cross).min(1)
+
+
+@pytest.mark.parametrize("shared", [True, False])
+def test_inside_trapezoids_matches_a_naive_polygon_test(shared):
+    """inside_trapezoids (one product for all occluder frames) against a point-in-convex-
+    polygon test on each occluder's corners, point by point, OR-ed over the occluders;
+    with one set of occluders for all point sets and with one set per point set, and
+    with the same points for every set ((1, P, 2))."""
+    from stages.body.state2d import part_corners_of
+    from stages.proposals import inside_trapezoids
+    rng = np.random.default_rng(5)
+    n, P, m = 7, 400, 3
+    parts = [6, 2, 0]
+    base = np.column_stack([rng.uniform(60, 140, m), rng.uniform(60, 140, m),
+                            rng.uniform(-np.pi, np.pi, m), rng.uniform(100, 300, m),
+                            rng.uniform(0.1, 1.2, m)])
+    occ = base if shared else base[None] + rng.normal(0, 1, (n, m, 5)) * [8, 8, 0.5, 0, 0]
+    pts = rng.uniform(0, 200, (n, P, 2))
+    got = inside_trapezoids(pts, occ, parts)
+    assert got.shape == (n, P) and 0.05 < got.mean() < 0.9      # both answers occur
+    same = inside_trapezoids(pts[:1], occ, parts)               # (1, P, 2) points
+    for i in range(n):
+        o = occ if shared else occ[i]
+        for points, result in ((pts[i], got[i]), (pts[0], same[i if not shared else 0])):
+            want, near = np.zeros(P, bool), np.full(P, np.inf)
+            for k in range(m):
+                ins, d = _inside_convex(points, part_corners_of(o[k], parts[k]))
+                want |= ins
+                near = np.minimum(near, d)
+            far = near > 1e-6                   # not on a side, where rounding decides
+            assert far.mean() > 0.99
+            np.testing.assert_array_equal(result[far], want[far])
+
+
 # ---------------------------------------------------------------- rendered frame
 @pytest.fixture(scope="module")
 def rendered(tmp_path_factory):

@@ -7,7 +7,8 @@ import pytest
 from stages import limbs2d, union2d
 from stages.body.camera import orbit_camera
 from stages.body.skeleton import MARKER_INDEX
-from stages.body.state2d import markers2d_from_states, part_corners, states_from_pose
+from stages.body.state2d import (markers2d_from_states, part_corners, part_corners_of,
+                                 states_from_pose)
 from stages.features import features_from_fg
 from stages.lift3d import ViewSampling
 from stages.mocap import clip_path, read_clip
@@ -222,3 +223,44 @@ def test_distinct_placements_is_the_sequential_greedy_selection():
         sep, k = float(rng.uniform(1, 15)), int(rng.integers(1, 12))
         assert union2d._distinct_placements(current, upper, lower, order, sep, k) == \
             _greedy_one_by_one(current, upper, lower, order, sep, k)
+
+
+def test_limb_pair_gain_is_the_brute_force_best_of_the_pair_table(scene):
+    """_best_limb_pair's move and gain against an enumeration of every pair of the two
+    limbs' hypotheses: the second limb's free pixels under the first one, point by
+    point with a point-in-polygon test, taken off their sum."""
+    model, X, view = scene
+    rng = np.random.default_rng(4)
+    feats = features_from_fg(silhouette(X))
+    start = X.copy()
+    start[[6, 7, 8, 9]] = X[[8, 9, 6, 7]]                # legs exchanged
+    cands = _candidates(X, rng)
+    for p in (6, 7, 8, 9):
+        cands[p][1] = start[p]
+    pw = kinematic_pairwise(model, view, cands)
+    grids = union2d.candidate_grids(feats, cands)
+    l1, l2 = (6, 7), (8, 9)
+    others = [q for q in range(10) if q not in l1 + l2]
+    mask = union2d._others_mask(feats, start, others)
+    S1, s1, _ = union2d._limb_hypotheses(model, view, cands, pw, start, l1, others, mask,
+                                         feats, 2.0, grids, 12)
+    S2, s2, free2 = union2d._limb_hypotheses(model, view, cands, pw, start, l2, others,
+                                             mask, feats, 2.0, grids, 12)
+    total = np.empty((len(S1), len(S2)))
+    for a in range(len(S1)):
+        polys = part_corners_of(S1[a], np.array(l1))   # limb 1's trapezoids at a (2, 4, 2)
+        for b in range(len(S2)):
+            lost = 0.0
+            for pts, g in free2:
+                for q in np.flatnonzero(g[b]):
+                    if any(cv2.pointPolygonTest(poly.astype(np.float32).reshape(-1, 1, 2),
+                                                tuple(map(float, pts[b, q])), False) >= 0
+                           for poly in polys):
+                        lost += g[b, q]
+            total[a, b] = s1[a] + s2[b] - lost
+    assert len(S1) > 2 and len(S2) > 2 and np.ptp(total) > 1
+    states, gain = union2d._best_limb_pair(model, view, cands, pw, start, (l1, l2), feats,
+                                           2.0, grids)
+    a, b = np.unravel_index(np.argmax(total), total.shape)
+    np.testing.assert_allclose(states, np.vstack([S1[a], S2[b]]))
+    assert gain == pytest.approx(total[a, b] - total[0, 0], rel=1e-6, abs=1e-6)
