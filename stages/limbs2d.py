@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import ClassVar
 
 import numpy as np
+from numpy.typing import DTypeLike
 from scipy.special import logsumexp
 
 from .body.skeleton import GAMMA, N_PARTS, PART_RADII
@@ -48,13 +49,15 @@ def relative_state(Xa: np.ndarray, Xb: np.ndarray) -> np.ndarray:
     return np.moveaxis(relative_rows(Xa, Xb), 0, -1)
 
 
-def relative_rows(Xa: np.ndarray, Xb: np.ndarray, dtype=np.float64) -> np.ndarray:
+def relative_rows(Xa: np.ndarray, Xb: np.ndarray, dtype: DTypeLike | None = None
+                  ) -> np.ndarray:
     """:func:`relative_state` with the five components first: shape (5,) + broadcast(...)
-    (what a (C 5, 5) x (5, N) product over many pairs wants), computed in float64 and
-    stored as ``dtype`` (float32: each row rounded once, as ``astype`` would)."""
+    (what a (C 5, 5) x (5, N) product over many pairs wants), computed in the inputs'
+    precision and stored as ``dtype`` (default: that precision; float32 from float64
+    inputs: each row rounded once, as ``astype`` would)."""
     du, dv = Xb[..., 0] - Xa[..., 0], Xb[..., 1] - Xa[..., 1]
     c, s = np.cos(Xa[..., 2]), np.sin(Xa[..., 2])
-    out = np.empty((REL_DIM,) + du.shape, dtype)
+    out = np.empty((REL_DIM,) + du.shape, np.result_type(du, c) if dtype is None else dtype)
     out[0] = (c * du + s * dv) / Xa[..., 3]
     out[1] = (-s * du + c * dv) / Xa[..., 3]
     out[2] = wrap_angle(Xb[..., 2] - Xa[..., 2])

@@ -176,9 +176,12 @@ def inside_trapezoids(points: np.ndarray, occluders: np.ndarray,
     mid = occ[..., 3] * (PART_RADII[parts, 0] + PART_RADII[parts, 1]) / 2
     slope = occ[..., 3] * (PART_RADII[parts, 1] - PART_RADII[parts, 0]) / 2 / \
         np.maximum(half, 1e-9)
+    # (the same closed trapezoids as taking p - c first; a point within ~1e-12 px of a
+    # side may round to the other answer). The m occluders are OR-ed in turn: numpy is
+    # slow on a short last axis.
     out = np.zeros(frame.shape[1:], bool)
-    for k in range(m):        # the m occluders OR-ed in turn (numpy is slow on a short
-        along, across = frame[k], frame[m + k]                           # last axis)
+    for k in range(m):
+        along, across = frame[k], frame[m + k]
         out |= (np.abs(along) <= half[:, k:k + 1]) & \
             (np.abs(across) <= mid[:, k:k + 1] + slope[:, k:k + 1] * along)
     return out

@@ -59,6 +59,8 @@ def union_log_likelihood(features: Features, X: np.ndarray) -> float:
     H, W = features.shape
     X = np.asarray(X, float)
     corners = part_corners(X)                                             # (10, 4, 2)
+    if not np.all(np.isfinite(corners)):     # a part without a state: no union box
+        return 0.0
     lo = np.clip(np.floor(corners.min(1)).astype(int), 0, [W, H])        # (10, 2) x, y
     hi = np.clip(np.ceil(corners.max(1)).astype(int) + 1, 0, [W, H])
     x0, y0 = lo.min(0)

@@ -124,8 +124,8 @@ def _inside_convex(points, corners):
     rel = points[:, None] - corners[None]                                # (P, 4, 2)
     cross = side[None, :, 0] * rel[..., 1] - side[None, :, 1] * rel[..., 0]
     cross /= np.hypot(side[:, 0], side[:, 1])[None]
-    sign = np.sign(np.sum(cross, 1, keepdims=True))                     # the hull's side
-    return np.all(cross * sign >= 0, 1), np.abs(cross).min(1)
+    inside = np.all(cross >= 0, 1) | np.all(cross <= 0, 1)    # either corner order
+    return inside, np.abs(cross).min(1)
 
 
 @pytest.mark.parametrize("shared", [True, False])
@@ -158,6 +158,20 @@ def test_inside_trapezoids_matches_a_naive_polygon_test(shared):
             far = near > 1e-6                   # not on a side, where rounding decides
             assert far.mean() > 0.99
             np.testing.assert_array_equal(result[far], want[far])
+
+
+def test_inside_trapezoids_empty_shapes():
+    """No points, no point sets, no occluders: empty or all-False answers of the
+    documented shapes."""
+    from stages.proposals import inside_trapezoids
+    occ = np.array([[50.0, 50.0, 0.3, 200.0, 1.0]])
+    assert inside_trapezoids(np.zeros((3, 0, 2)), occ, [6]).shape == (3, 0)
+    assert inside_trapezoids(np.zeros((0, 4, 2)), occ, [6]).shape == (0, 4)
+    none = inside_trapezoids(np.full((2, 4, 2), 50.0), np.zeros((0, 5)), [])
+    assert none.shape == (2, 4) and not none.any()
+    none = inside_trapezoids(np.full((2, 4, 2), 50.0), np.zeros((2, 0, 5)), [])
+    assert none.shape == (2, 4) and not none.any()
+    assert inside_trapezoids(np.full((2, 4, 2), 50.0), occ, [6]).all()   # the centre
 
 
 # ---------------------------------------------------------------- rendered frame

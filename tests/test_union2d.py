@@ -246,7 +246,7 @@ def test_limb_pair_gain_is_the_brute_force_best_of_the_pair_table(scene):
                                          feats, 2.0, grids, 12)
     S2, s2, free2 = union2d._limb_hypotheses(model, view, cands, pw, start, l2, others,
                                              mask, feats, 2.0, grids, 12)
-    total = np.empty((len(S1), len(S2)))
+    total, lost_any = np.empty((len(S1), len(S2))), False
     for a in range(len(S1)):
         polys = part_corners_of(S1[a], np.array(l1))   # limb 1's trapezoids at a (2, 4, 2)
         for b in range(len(S2)):
@@ -258,7 +258,8 @@ def test_limb_pair_gain_is_the_brute_force_best_of_the_pair_table(scene):
                            for poly in polys):
                         lost += g[b, q]
             total[a, b] = s1[a] + s2[b] - lost
-    assert len(S1) > 2 and len(S2) > 2 and np.ptp(total) > 1
+            lost_any |= lost != 0
+    assert len(S1) > 2 and len(S2) > 2 and np.ptp(total) > 1 and lost_any
     states, gain = union2d._best_limb_pair(model, view, cands, pw, start, (l1, l2), feats,
                                            2.0, grids)
     a, b = np.unravel_index(np.argmax(total), total.shape)
