@@ -98,6 +98,14 @@ def _inside_values(features: Features, C: np.ndarray, part: int,
     ``spacing_px`` apart (the same grid for every state, sized on ``size_on`` (5,), by
     default the first state): their positions (m, Q, 2), their l (m, Q), and the area
     each point stands for (m,)."""
+    pts, area = _inside_grid(C, part, spacing_px, size_on)
+    return pts, _lookup(features, pts), area
+
+
+def _inside_grid(C: np.ndarray, part: int, spacing_px: float = DENSE_PX,
+                 size_on: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """The grid of :func:`_inside_values` without the reads of l: the points (m, Q, 2)
+    and the area each stands for (m,)."""
     c0 = C[0] if size_on is None else size_on
     length = c0[3] * c0[4] * PART_LENGTHS[part]
     n_a = max(2, int(np.ceil(length / spacing_px)))
@@ -107,7 +115,7 @@ def _inside_values(features: Features, C: np.ndarray, part: int,
     r0, r1 = C[:, 3:4] * PART_RADII[part, 0], C[:, 3:4] * PART_RADII[part, 1]
     r = r0 + (r1 - r0) * (t + 1) / 2                                          # (m, Q)
     pts = part_frame_points(C, t * half, w * r)                               # (m, Q, 2)
-    return pts, _lookup(features, pts), region_areas(C, part)[0] / len(t)
+    return pts, region_areas(C, part)[0] / len(t)
 
 
 @lru_cache(maxsize=None)
@@ -122,10 +130,15 @@ def _unit_grid(n_a: int, n_c: int) -> tuple[np.ndarray, np.ndarray]:
 
 def _paint(mask: np.ndarray, X: np.ndarray, parts) -> np.ndarray:
     """Paint the trapezoids of part states X (k, 5) (parts ``parts``) into ``mask``."""
-    corners = np.round(part_corners_of(X, np.asarray(parts, int)) * 16).astype(np.int32)
-    for P in corners:
+    for P in _fixed_point(part_corners_of(X, np.asarray(parts, int))):
         cv2.fillConvexPoly(mask, P, 1, shift=4)
     return mask
+
+
+def _fixed_point(corners: np.ndarray) -> np.ndarray:
+    """Trapezoid corners (..., 4, 2) px as OpenCV's fixed point with 4 fractional bits
+    (``shift=4``), int32."""
+    return np.round(corners * 16).astype(np.int32)
 
 
 def _pixels(pts: np.ndarray, shape: tuple[int, int]) -> tuple[np.ndarray, np.ndarray]:
@@ -195,13 +208,14 @@ def _union_points(features: Features, X: np.ndarray) -> tuple:
     (Q, 2), flags (Q,), and the area each stands for (Q,). Summing l x area over the
     flagged points is the union likelihood x KAPPA."""
     mask = np.zeros(features.shape, np.uint8)
+    corners = _fixed_point(part_corners(X))       # every part's, as _paint makes them
     pts, free, area = [], [], []
     for p in range(N_PARTS):
-        q, _, a = _inside_values(features, X[p:p + 1], p)
+        q, a = _inside_grid(X[p:p + 1], p)
         pts.append(q[0])
         free.append(~_covered(mask, _pixels(q[0], mask.shape)))
         area.append(np.full(len(q[0]), a[0]))
-        _paint(mask, X[p:p + 1], [p])
+        cv2.fillConvexPoly(mask, corners[p], 1, shift=4)
     return np.concatenate(pts), np.concatenate(free), np.concatenate(area)
 
 
