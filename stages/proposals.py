@@ -195,8 +195,8 @@ def bilinear(image: np.ndarray, pts: np.ndarray, border: float) -> np.ndarray:
     out = np.empty((n, P) + image.shape[2:], np.float32)
     step = 30000  # cv2.remap maps are limited to SHRT_MAX rows
     for i in range(0, n, step):
-        m = pts[i:i + step].astype(np.float32)
-        out[i:i + step] = cv2.remap(image, m[..., 0], m[..., 1], cv2.INTER_LINEAR,
+        m = pts[i:i + step].astype(np.float32)          # one (x, y) map (CV_32FC2)
+        out[i:i + step] = cv2.remap(image, m, None, cv2.INTER_LINEAR,
                                     borderMode=cv2.BORDER_CONSTANT,
                                     borderValue=(border,) * 4)
     return out
