@@ -156,20 +156,22 @@ def inside_trapezoids(points: np.ndarray, occluders: np.ndarray,
     occ = occ if occ.ndim == 3 else occ[None]                             # (n|1, m, 5)
     parts = np.asarray(occluder_parts, int)
     m = occ.shape[1]
-    # each occluder's frame, for all points in one product [x y 1] M: along its axis
-    # a = (cos phi, sin phi), (p - c) . a, and across it, (p - c) . (-sin phi, cos phi)
+    # each occluder's frame, for all points in one product F [x y 1]^T: along its axis
+    # a = (cos phi, sin phi), (p - c) . a (rows 0..m-1 of F), and across it,
+    # (p - c) . (-sin phi, cos phi) (rows m..2m-1)
     cs, sn = np.cos(occ[..., 2]), np.sin(occ[..., 2])                    # (n|1, m)
-    M = np.empty((len(occ), 3, 2 * m))
-    M[:, 0, :m], M[:, 1, :m], M[:, 2, :m] = cs, sn, -(occ[..., 0] * cs + occ[..., 1] * sn)
-    M[:, 0, m:], M[:, 1, m:], M[:, 2, m:] = -sn, cs, occ[..., 0] * sn - occ[..., 1] * cs
+    F = np.empty((len(occ), 2 * m, 3))
+    F[:, :m, 0], F[:, :m, 1], F[:, :m, 2] = cs, sn, -(occ[..., 0] * cs + occ[..., 1] * sn)
+    F[:, m:, 0], F[:, m:, 1], F[:, m:, 2] = -sn, cs, occ[..., 0] * sn - occ[..., 1] * cs
     n, P = points.shape[:2]
-    h = np.empty((n, 3, P))                                               # [x y 1]^T
-    h[:, 0], h[:, 1], h[:, 2] = points[..., 0], points[..., 1], 1.0
-    Mt = np.swapaxes(M, 1, 2)                                             # (n|1, 2m, 3)
     if len(occ) == 1:         # one set of occluders for all: a single (2m, 3) x (3, n P)
-        frame = (Mt[0] @ np.moveaxis(h, 1, 0).reshape(3, n * P)).reshape(2 * m, n, P)
+        h = np.empty((3, n, P))                                           # [x y 1]^T
+        h[0], h[1], h[2] = points[..., 0], points[..., 1], 1.0
+        frame = (F[0] @ h.reshape(3, n * P)).reshape(2 * m, n, P)
     else:
-        frame = np.moveaxis(Mt @ h, 1, 0)                                 # (2m, n, P)
+        h = np.empty((n, 3, P))
+        h[:, 0], h[:, 1], h[:, 2] = points[..., 0], points[..., 1], 1.0
+        frame = np.moveaxis(F @ h, 1, 0)                                  # (2m, n, P)
     # inside: |along| <= half length, and |across| <= the radius there, which is
     # linear along the axis: r = s (R0 + R1) / 2 + s (R1 - R0) / 2 along / half
     half = 0.5 * occ[..., 3] * occ[..., 4] * PART_LENGTHS[parts]          # (n|1, m)

@@ -116,22 +116,10 @@ def test_occluded_points_are_ignored():
     assert part_log_likelihood(f2, back[None], 6, back[None], [0])[0] == 0
 
 
-def _inside_convex(points, corners):
-    """Naive reference: whether points (P, 2) lie inside the convex polygon of corners
-    (4, 2) in order, by the sign of the cross product on every side, and how far (px)
-    each lies from the nearest side's line."""
-    side = np.roll(corners, -1, 0) - corners                             # (4, 2)
-    rel = points[:, None] - corners[None]                                # (P, 4, 2)
-    cross = side[None, :, 0] * rel[..., 1] - side[None, :, 1] * rel[..., 0]
-    cross /= np.hypot(side[:, 0], side[:, 1])[None]
-    inside = np.all(cross >= 0, 1) | np.all(cross <= 0, 1)    # either corner order
-    return inside, np.abs(cross).min(1)
-
-
 @pytest.mark.parametrize("shared", [True, False])
 def test_inside_trapezoids_matches_a_naive_polygon_test(shared):
-    """inside_trapezoids (one product for all occluder frames) against a point-in-convex-
-    polygon test on each occluder's corners, point by point, OR-ed over the occluders;
+    """inside_trapezoids (one product for all occluder frames) against OpenCV's
+    point-in-polygon test on each occluder's corners, point by point, OR-ed over them;
     with one set of occluders for all point sets and with one set per point set, and
     with the same points for every set ((1, P, 2))."""
     from stages.body.state2d import part_corners_of
@@ -151,11 +139,13 @@ def test_inside_trapezoids_matches_a_naive_polygon_test(shared):
         o = occ if shared else occ[i]
         for points, result in ((pts[i], got[i]), (pts[0], same[i if not shared else 0])):
             want, near = np.zeros(P, bool), np.full(P, np.inf)
-            for k in range(m):
-                ins, d = _inside_convex(points, part_corners_of(o[k], parts[k]))
-                want |= ins
-                near = np.minimum(near, d)
-            far = near > 1e-6                   # not on a side, where rounding decides
+            for k in range(m):           # signed distance to the polygon, > 0 inside
+                poly = part_corners_of(o[k], parts[k]).astype(np.float32).reshape(-1, 1, 2)
+                d = np.array([cv2.pointPolygonTest(poly, tuple(map(float, q)), True)
+                              for q in points])
+                want |= d >= 0
+                near = np.minimum(near, np.abs(d))
+            far = near > 1e-3                   # not on a side (float32 corners)
             assert far.mean() > 0.99
             np.testing.assert_array_equal(result[far], want[far])
 
