@@ -12,6 +12,7 @@ import dataclasses
 import json
 import sys
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 
 import cv2
@@ -226,6 +227,7 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         posterior = f["posterior"][()]
         if "proposals" in f:
             states = f["proposals"][()]
+    exchanges = keep_limb_identity(chosen, person, config, labels)
     X = chosen["map"].astype(float)
     markers = markers2d_from_states(X)
     with artifacts.atomic_h5(out) as f:
@@ -246,6 +248,13 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         d.attrs["about"] = ("the visible outline's mean distance to image edges (px, "
                             "nbp2d.occlusion_edge_px; the view sequence's edge term)")
         f.create_dataset("person", data=person)
+        if exchanges is not None:
+            d = f.create_dataset("map/exchanged",
+                                 data=np.stack([exchanges[p] for p in nbp2d.LIMB_PAIRS], 1))
+            d.attrs["names"] = json.dumps(list(nbp2d.LIMB_PAIRS))
+            d.attrs["about"] = ("the frames whose arms / legs were read the other way round "
+                                "to keep each limb's identity (nbp2d.limb_identity); "
+                                "map/edge_px is the reading's before that")
         if labels is not None:    # for the tracker (track_job.read_labels2d)
             f.create_dataset("labels/frames", data=labels.frames)
             d = f.create_dataset("labels/markers2d", data=labels.markers2d)
@@ -263,6 +272,27 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
               f"guesses; `person` in nbp2d.h5 marks them)", file=sys.stderr)
     written = [str(p) for p in write_figures(run_dir, video, states, chosen, figures or [])]
     return {"out": str(out), "frames": T, "figures": written, "cached": False}
+
+
+def keep_limb_identity(chosen: dict, person: np.ndarray, config: nbp2d.Nbp2dConfig,
+                       labels: Labels | None) -> dict | None:
+    """The chosen readings (``chosen``'s map, states, weights and joint samples, changed
+    in place) with the arms and the legs exchanged where :func:`stages.nbp2d.limb_exchanges`
+    says so; the labelled frames hold their left and right. Returns the exchanges
+    (None with ``nbp2d.limb_identity`` off)."""
+    if not config.limb_identity:
+        return None
+    label_prior = None
+    if labels is not None:
+        label_prior = partial(nbp2d.label_log_prior, frames=labels.frames,
+                              labels=labels.markers2d, sigma_px=config.label_sigma_px)
+    exchanges = nbp2d.limb_exchanges(markers2d_from_states(chosen["map"].astype(float)),
+                                     person, config.identity_motion_px,
+                                     config.identity_cost, label_prior)
+    for name, axis in (("map", 1), ("states", 1), ("weights", 1), ("joint", 2)):
+        if name in chosen:
+            chosen[name] = nbp2d.apply_exchanges(chosen[name], exchanges, axis)
+    return exchanges
 
 
 # ---------------------------------------------------------------------- figures

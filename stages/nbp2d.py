@@ -90,12 +90,23 @@ class Nbp2dConfig:
     label_sigma_px: float = 10.0   # a labelled frame's markers (--labels): each
                                    # candidate's markers scored against them by a
                                    # Gaussian of this spread (px; label_log_prior)
+    limb_identity: bool = True     # after the view sequence, the arms' and the legs' left
+                                   # and right kept apart over time (limb_exchanges; 10
+                                   # walking train renders: 79.3 -> 52.8 px summed;
+                                   # dancing.toml turns it off)
+    identity_motion_px: float = 10.0  # a marker's typical motion between frames there
+    identity_cost: float = 0.5     # and the cost (log units) of each frame whose pair
+                                   # is read the other way than the 2D stage read it
+                                   # (5 of those renders: 24.5 px summed, 23.9-26.5
+                                   # for costs 0.05-2 at 10 px, 32.3 without)
     seed: int = 0
 
     #: The settings that only the choice of the view sequence reads (choose_views and
     #: its heading prior), not the per-frame inference (infer_frame).
     SEQUENCE_SETTINGS: ClassVar[tuple] = ("view_switch_cost", "motion_px", "heading_speed",
-                                          "heading_sigma", "label_sigma_px", "edge_weight")
+                                          "heading_sigma", "label_sigma_px", "edge_weight",
+                                          "limb_identity", "identity_motion_px",
+                                          "identity_cost")
 
     def per_frame_settings(self) -> dict:
         """The settings :func:`infer_frame` reads: the key of per-frame results, which
@@ -423,6 +434,97 @@ def choose_views(views: np.ndarray, scores: np.ndarray, switch_cost: float,
         move = np.sum((c[:-1, :, None] - c[1:, None, :]) ** 2, axis=(-1, -2))
         trans = trans + move / (2 * motion_px ** 2)
     return nbp.viterbi(scores, -trans)
+
+
+# ------------------------------------------------------------------ limb identity
+#: The limb pairs whose left and right members a frame's reading may have exchanged on
+#: its own: their left and right parts (indices of PART_NAMES) and markers.
+LIMB_PAIRS = {
+    "arms": ((2, 3), (4, 5), ("left_shoulder", "left_elbow", "left_wrist"),
+             ("right_shoulder", "right_elbow", "right_wrist")),
+    "legs": ((6, 7), (8, 9), ("left_hip", "left_knee", "left_ankle"),
+             ("right_hip", "right_knee", "right_ankle")),
+}
+
+
+def exchange_permutation(pair: str) -> np.ndarray:
+    """The part permutation (10,) that exchanges the left and right members of
+    ``pair`` ("arms" or "legs"): ``X[perm]`` is the reading with them exchanged."""
+    left, right = LIMB_PAIRS[pair][:2]
+    perm = np.arange(N_PARTS)
+    perm[list(left) + list(right)] = list(right) + list(left)
+    return perm
+
+
+def _marker_permutation(pair: str) -> np.ndarray:
+    """The marker permutation (15,) of :func:`exchange_permutation`."""
+    left, right = LIMB_PAIRS[pair][2:]
+    perm = np.arange(len(MARKER_INDEX))
+    i, j = [MARKER_INDEX[n] for n in left], [MARKER_INDEX[n] for n in right]
+    perm[i + j] = j + i
+    return perm
+
+
+def limb_exchanges(markers2d: np.ndarray, person: np.ndarray, motion_px: float,
+                   cost: float, label_prior=None) -> dict[str, np.ndarray]:
+    """Which frames' arms and legs to read the other way round, so that each limb keeps
+    its identity over the video.
+
+    A frame's most likely reading may take the left arm (leg) for the right and the
+    right for the left: the silhouette is the same, and the view sequence
+    (:func:`choose_views`) moves whole readings, not single limb pairs. Seen from
+    frame to frame, an exchanged pair jumps: its left markers land where the right
+    ones were. For each pair on its own, the exchange e_t in {0, 1} of every frame is
+    chosen by Viterbi, maximising
+
+        - sum_t c e_t - sum_t |M_t(e_t) - M_t+1(e_t+1)|^2 / (2 sigma^2)
+
+    with M_t(e) the pair's six markers (px) read with exchange e, sigma
+    ``motion_px`` and c ``cost``: an exchange must buy more continuity than it costs,
+    so a frame keeps the 2D stage's reading unless its neighbours say otherwise.
+    Frames without a person (``person`` False) link to nothing.
+
+    Parameters
+    ----------
+    markers2d : ndarray of shape (T, 15, 2)   the chosen readings' markers (px)
+    person : ndarray of shape (T,), bool
+    label_prior : optional f(markers2d (T, 2, 15, 2)) -> (T, 2), what labelled
+        frames add to each frame's two readings (:func:`label_log_prior`)
+
+    Returns
+    -------
+    dict pair name -> bool ndarray (T,): the frames to exchange that pair in.
+    """
+    m = np.asarray(markers2d, float)
+    person = np.asarray(person, bool)
+    linked = person[:-1] & person[1:]                                  # (T-1,)
+    out = {}
+    for pair in LIMB_PAIRS:
+        left, right = LIMB_PAIRS[pair][2:]
+        idx = [MARKER_INDEX[n] for n in left + right]
+        both = np.stack([m, m[:, _marker_permutation(pair)]], axis=1)   # (T, 2, 15, 2)
+        M = both[:, :, idx]                                             # (T, 2, 6, 2)
+        move = np.sum((M[:-1, :, None] - M[1:, None]) ** 2, axis=(-1, -2))   # (T-1, 2, 2)
+        linked_move = linked[:, None, None] & np.isfinite(move)
+        pairwise = np.where(linked_move, -move / (2 * motion_px ** 2), 0.0)
+        unary = np.zeros((len(m), 2))
+        unary[:, 1] = -cost
+        if label_prior is not None:
+            unary = unary + label_prior(both)
+        out[pair] = nbp.viterbi(unary, pairwise) == 1
+    return out
+
+
+def apply_exchanges(a: np.ndarray, exchanges: dict[str, np.ndarray],
+                    axis: int) -> np.ndarray:
+    """``a`` (T, ...) with the parts along ``axis`` (of length 10) permuted by
+    :func:`exchange_permutation` in the frames ``exchanges`` names."""
+    out = np.array(a, copy=True)
+    for pair, frames in exchanges.items():
+        idx = np.flatnonzero(frames)
+        if len(idx):
+            out[idx] = np.take(out[idx], exchange_permutation(pair), axis=axis)
+    return out
 
 
 # ------------------------------------------------------------------ occlusion edges

@@ -12,7 +12,9 @@ from conftest import render_clip
 from monopose_cli.app import app
 from stages.features import features_from_fg
 from stages.limbs2d import DIRECTED_EDGES, KINEMATIC_EDGES, LimbModel
-from stages.nbp2d import _likelihood, choose_views, ground_points, heading_log_prior, joint_map
+from stages.body.skeleton import MARKER_INDEX
+from stages.nbp2d import (_likelihood, apply_exchanges, choose_views, exchange_permutation,
+                          ground_points, heading_log_prior, joint_map, limb_exchanges)
 from stages.proposals import part_log_likelihood
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
@@ -262,10 +264,19 @@ def test_nbp2d_run_through_the_cli(tmp_path):
         np.testing.assert_allclose(f["labels/markers2d"][()], g["markers2d"][[0, 2]],
                                    rtol=1e-6)
         for t in (0, 2):
-            cand = markers2d_from_states(v["map"][t].astype(float))      # (k, 15, 2)
+            # the candidates and their arms' / legs' exchanges (nbp2d.limb_identity)
+            maps = v["map"][t].astype(float)                              # (k, 10, 5)
+            perms = [exchange_permutation("arms"), exchange_permutation("legs")]
+            variants = [maps, maps[:, perms[0]], maps[:, perms[1]], maps[:, perms[0]][:, perms[1]]]
+            cand = markers2d_from_states(np.concatenate(variants))        # (4k, 15, 2)
             err = np.linalg.norm(cand - g["markers2d"][t], axis=-1).sum(-1)
             got = np.linalg.norm(f["map/markers2d"][t] - g["markers2d"][t], axis=-1).sum()
-            assert got == pytest.approx(err.min(), abs=1e-3), (t, got, err)
+            # the labelled frame's reading is one of them, and as near the labels as
+            # the nearest candidate read as the 2D stage read it
+            assert np.min(np.abs(err - got)) < 1e-3, (t, got, err)
+            assert got <= err[:len(maps)].min() + 1e-3, (t, got, err)
+        exchanged = f["map/exchanged"][()]
+        assert exchanged.shape == (T, 2) and exchanged.dtype == bool
 
 
 def test_colour_pass_frames_are_spread_over_the_frames_with_a_person():
@@ -328,3 +339,84 @@ def test_occlusion_edges_tell_which_limb_is_in_front():
     # no edges at all: every point at the truncation
     none = edge_distance_map(SimpleNamespace(fg=feats.fg, edges=np.zeros((H, W), bool)), 3)
     assert occlusion_edge_px(none, left_front, 0, X) == EDGE_TRUNCATE_PX
+
+
+LEGS_L = [MARKER_INDEX[n] for n in ("left_hip", "left_knee", "left_ankle")]
+LEGS_R = [MARKER_INDEX[n] for n in ("right_hip", "right_knee", "right_ankle")]
+ARMS_L = [MARKER_INDEX[n] for n in ("left_shoulder", "left_elbow", "left_wrist")]
+ARMS_R = [MARKER_INDEX[n] for n in ("right_shoulder", "right_elbow", "right_wrist")]
+
+
+def walking_markers(T: int) -> np.ndarray:
+    """Markers (T, 15, 2) px of a figure whose legs and arms swing in antiphase."""
+    t = np.arange(T)[:, None]
+    m = np.zeros((T, 15, 2))
+    m[:, :, 1] = np.arange(15)[None] * 10.0          # distinct heights, fixed
+    swing = 40.0 * np.sin(2 * np.pi * t / 30.0)      # px, 30-frame gait cycle
+    m[:, LEGS_L, 0] = 300 + swing
+    m[:, LEGS_R, 0] = 300 - swing
+    m[:, ARMS_L, 0] = 300 - 0.5 * swing
+    m[:, ARMS_R, 0] = 300 + 0.5 * swing
+    return m
+
+
+def exchange(m: np.ndarray, frames, left, right) -> np.ndarray:
+    out = m.copy()
+    out[np.ix_(frames, left + right)] = m[np.ix_(frames, right + left)]
+    return out
+
+
+def test_limb_exchanges_find_the_frames_read_the_other_way():
+    m = walking_markers(60)
+    # legs read the other way in frames 4-8 (wide apart there), arms in 35-37
+    wrong = exchange(exchange(m, [4, 5, 6, 7, 8], LEGS_L, LEGS_R), [35, 36, 37], ARMS_L, ARMS_R)
+    got = limb_exchanges(wrong, np.ones(60, bool), 10.0, 0.5)
+    np.testing.assert_array_equal(np.flatnonzero(got["legs"]), [4, 5, 6, 7, 8])
+    np.testing.assert_array_equal(np.flatnonzero(got["arms"]), [35, 36, 37])
+    # nothing to do on the right reading
+    right = limb_exchanges(m, np.ones(60, bool), 10.0, 0.5)
+    assert not right["legs"].any() and not right["arms"].any()
+
+
+def test_limb_exchange_costs_against_the_continuity_it_buys():
+    # three frames, each leg's markers at one point 10 px apart, the middle frame read
+    # the other way: exchanging it saves 2 transitions of 6 markers moving 10 px,
+    # 2 * 6 * 10^2 / (2 * 10^2) = 6 log units, so a cost below 6 exchanges it
+    m = np.zeros((3, 15, 2))
+    m[:, LEGS_R, 0] = 10.0
+    m = exchange(m, [1], LEGS_L, LEGS_R)
+    person = np.ones(3, bool)
+    assert limb_exchanges(m, person, 10.0, 5.9)["legs"].tolist() == [False, True, False]
+    assert not limb_exchanges(m, person, 10.0, 6.1)["legs"].any()
+    # a frame without a person links to nothing: its reading is kept as it is
+    person[1] = False
+    assert not limb_exchanges(m, person, 10.0, 0.1)["legs"].any()
+
+
+def test_labelled_frames_hold_their_left_and_right():
+    m = walking_markers(20)
+    wrong = exchange(m, np.arange(20), LEGS_L, LEGS_R)    # every frame the other way
+    # continuity alone cannot tell (every frame alike); a labelled frame can
+    assert not limb_exchanges(wrong, np.ones(20, bool), 10.0, 0.5)["legs"].any()
+
+    def label_prior(both):                    # frame 10 labelled with the truth
+        out = np.zeros(both.shape[:2])
+        out[10] = -0.5 * np.sum((both[10] - m[10]) ** 2, axis=(-1, -2)) / 10.0 ** 2
+        return out
+    got = limb_exchanges(wrong, np.ones(20, bool), 10.0, 0.5, label_prior)
+    assert got["legs"].all() and not got["arms"].any()
+
+
+def test_apply_exchanges_permutes_the_parts_of_the_named_frames():
+    a = np.arange(3 * 10 * 2, dtype=float).reshape(3, 10, 2)
+    out = apply_exchanges(a, {"legs": np.array([False, True, False]),
+                              "arms": np.array([False, True, True])}, axis=1)
+    np.testing.assert_array_equal(out[0], a[0])
+    np.testing.assert_array_equal(out[1], a[1][[0, 1, 4, 5, 2, 3, 8, 9, 6, 7]])
+    np.testing.assert_array_equal(out[2], a[2][[0, 1, 4, 5, 2, 3, 6, 7, 8, 9]])
+    assert exchange_permutation("legs").tolist() == [0, 1, 2, 3, 4, 5, 8, 9, 6, 7]
+    # joint samples (T, S, 10, 5): the part axis is 2
+    j = np.random.default_rng(0).normal(size=(2, 4, 10, 5))
+    out = apply_exchanges(j, {"arms": np.array([True, False])}, axis=2)
+    np.testing.assert_array_equal(out[0], j[0][:, [0, 1, 4, 5, 2, 3, 6, 7, 8, 9]])
+    np.testing.assert_array_equal(out[1], j[1])
