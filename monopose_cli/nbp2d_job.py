@@ -239,7 +239,9 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
             d.attrs["about"] = "whole 2D poses drawn from the tree distribution over " \
                                "the belief particles and proposals (nbp2d.joint_samples)"
         f.create_dataset("view_posterior", data=posterior)
-        f.create_dataset("view", data=views[np.arange(T), path].astype(np.int16))
+        d = f.create_dataset("view", data=views[np.arange(T), path].astype(np.int16))
+        d.attrs["about"] = ("the chosen reading's view; where map/exchanged is set, its "
+                            "depth order is that of the parts before the exchange")
         f.create_dataset("map/X", data=X.astype(np.float32))
         d = f.create_dataset("map/markers2d", data=markers.astype(np.float32))
         d.attrs["names"] = json.dumps(list(MARKER_NAMES))
@@ -278,7 +280,8 @@ def keep_limb_identity(chosen: dict, person: np.ndarray, config: nbp2d.Nbp2dConf
                        labels: Labels | None) -> dict | None:
     """The chosen readings (``chosen``'s map, states, weights and joint samples, changed
     in place) with the arms and the legs exchanged where :func:`stages.nbp2d.limb_exchanges`
-    says so; the labelled frames hold their left and right. Returns the exchanges
+    says so; a labelled frame takes the reading nearer its labels. The proposals (and
+    the figures' proposal panel) keep the parts as proposed. Returns the exchanges
     (None with ``nbp2d.limb_identity`` off)."""
     if not config.limb_identity:
         return None

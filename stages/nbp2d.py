@@ -447,6 +447,11 @@ LIMB_PAIRS = {
 }
 
 
+#: How much more probable (log units) a labelled frame's nearer reading must be under
+#: its labels for :func:`limb_exchanges` to hold the frame to it.
+LABEL_HOLD = 1.0
+
+
 def exchange_permutation(pair: str) -> np.ndarray:
     """The part permutation (10,) that exchanges the left and right members of
     ``pair`` ("arms" or "legs"): ``X[perm]`` is the reading with them exchanged."""
@@ -482,14 +487,18 @@ def limb_exchanges(markers2d: np.ndarray, person: np.ndarray, motion_px: float,
     with M_t(e) the pair's six markers (px) read with exchange e, sigma
     ``motion_px`` and c ``cost``: an exchange must buy more continuity than it costs,
     so a frame keeps the 2D stage's reading unless its neighbours say otherwise.
-    Frames without a person (``person`` False) link to nothing.
+    Frames without a person (``person`` False) link to nothing, and so do two frames
+    whose pair has a non-finite marker. The cost of a link is symmetric in its two
+    frames, so the chain reads the same either way.
 
     Parameters
     ----------
     markers2d : ndarray of shape (T, 15, 2)   the chosen readings' markers (px)
     person : ndarray of shape (T,), bool
     label_prior : optional f(markers2d (T, 2, 15, 2)) -> (T, 2), what labelled
-        frames add to each frame's two readings (:func:`label_log_prior`)
+        frames add to each frame's two readings (:func:`label_log_prior`): where the
+        two differ by more than ``LABEL_HOLD``, the frame takes the reading nearer its
+        labels (a hard constraint; where the labels leave the pair out, they do not)
 
     Returns
     -------
@@ -509,8 +518,10 @@ def limb_exchanges(markers2d: np.ndarray, person: np.ndarray, motion_px: float,
         pairwise = np.where(linked_move, -move / (2 * motion_px ** 2), 0.0)
         unary = np.zeros((len(m), 2))
         unary[:, 1] = -cost
-        if label_prior is not None:
-            unary = unary + label_prior(both)
+        if label_prior is not None:      # a labelled frame keeps the reading nearer
+            lp = label_prior(both)        # its labels, whatever its neighbours say
+            held = np.abs(lp[:, 0] - lp[:, 1]) > LABEL_HOLD
+            unary[held, np.argmin(lp[held], axis=1)] = -np.inf
         out[pair] = nbp.viterbi(unary, pairwise) == 1
     return out
 

@@ -1,5 +1,6 @@
 """nbp2d: the view sequence against brute force, and a small run through the CLI."""
 import itertools
+from functools import partial
 
 import cv2
 import h5py
@@ -14,7 +15,8 @@ from stages.features import features_from_fg
 from stages.limbs2d import DIRECTED_EDGES, KINEMATIC_EDGES, LimbModel
 from stages.body.skeleton import MARKER_INDEX
 from stages.nbp2d import (_likelihood, apply_exchanges, choose_views, exchange_permutation,
-                          ground_points, heading_log_prior, joint_map, limb_exchanges)
+                          ground_points, heading_log_prior, joint_map, label_log_prior,
+                          limb_exchanges)
 from stages.proposals import part_log_likelihood
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
@@ -277,6 +279,20 @@ def test_nbp2d_run_through_the_cli(tmp_path):
             assert got <= err[:len(maps)].min() + 1e-3, (t, got, err)
         exchanged = f["map/exchanged"][()]
         assert exchanged.shape == (T, 2) and exchanged.dtype == bool
+        # every frame's reading is a candidate with its arms / legs exchanged as
+        # map/exchanged says, and its beliefs and joint draws exchanged with it
+        for t in range(T):
+            perm = np.arange(10)
+            for flag, pair in zip(exchanged[t], ("arms", "legs")):
+                if flag:
+                    perm = perm[exchange_permutation(pair)]
+            matches = [c for c in range(v["map"].shape[1])
+                       if np.array_equal(v["map"][t, c][perm], f["map/X"][t])]
+            assert matches, t
+            c = matches[0]
+            np.testing.assert_array_equal(f["beliefs/states"][t], v["states"][t, c][perm])
+            np.testing.assert_array_equal(f["beliefs/weights"][t], v["weights"][t, c][perm])
+            np.testing.assert_array_equal(f["beliefs/joint"][t], v["joint"][t, c][:, perm])
 
 
 def test_colour_pass_frames_are_spread_over_the_frames_with_a_person():
@@ -399,12 +415,24 @@ def test_labelled_frames_hold_their_left_and_right():
     # continuity alone cannot tell (every frame alike); a labelled frame can
     assert not limb_exchanges(wrong, np.ones(20, bool), 10.0, 0.5)["legs"].any()
 
-    def label_prior(both):                    # frame 10 labelled with the truth
-        out = np.zeros(both.shape[:2])
-        out[10] = -0.5 * np.sum((both[10] - m[10]) ** 2, axis=(-1, -2)) / 10.0 ** 2
-        return out
+    label_prior = partial(label_log_prior, frames=np.array([10]), labels=m[[10]],
+                          sigma_px=10.0)           # frame 10 labelled with the truth
     got = limb_exchanges(wrong, np.ones(20, bool), 10.0, 0.5, label_prior)
     assert got["legs"].all() and not got["arms"].any()
+    # a long still stretch read the other way: exchanging it all costs more than the
+    # two jumps around the labelled frame, which still takes its labels' reading
+    still = np.repeat(m[:1], 400, axis=0)
+    wrong = exchange(still, np.arange(400), LEGS_L, LEGS_R)
+    label_prior = partial(label_log_prior, frames=np.array([200]), labels=still[[200]],
+                          sigma_px=10.0)
+    got = limb_exchanges(wrong, np.ones(400, bool), 10.0, 0.5, label_prior)
+    assert got["legs"][200] and not got["arms"].any()
+    # labels that leave the legs out hold nothing
+    partial_labels = still[[200]].copy()
+    partial_labels[:, LEGS_L + LEGS_R] = np.nan
+    label_prior = partial(label_log_prior, frames=np.array([200]), labels=partial_labels,
+                          sigma_px=10.0)
+    assert not limb_exchanges(wrong, np.ones(400, bool), 10.0, 0.5, label_prior)["legs"].any()
 
 
 def test_apply_exchanges_permutes_the_parts_of_the_named_frames():
@@ -420,3 +448,32 @@ def test_apply_exchanges_permutes_the_parts_of_the_named_frames():
     out = apply_exchanges(j, {"arms": np.array([True, False])}, axis=2)
     np.testing.assert_array_equal(out[0], j[0][:, [0, 1, 4, 5, 2, 3, 6, 7, 8, 9]])
     np.testing.assert_array_equal(out[1], j[1])
+
+
+def test_keep_limb_identity_exchanges_every_array_of_the_chosen_reading():
+    from monopose_cli.nbp2d_job import keep_limb_identity
+    from stages.body.state2d import markers2d_from_states, states_from_markers2d
+    from stages.nbp2d import Nbp2dConfig
+    T, n, S = 30, 6, 4
+    m = walking_markers(T)
+    truth_map = np.stack([states_from_markers2d(mk, 400.0) for mk in m])     # (T, 10, 5)
+    np.testing.assert_allclose(markers2d_from_states(truth_map), m, atol=1e-6)
+    legs = exchange_permutation("legs")
+    wrong = np.array([5, 6, 7, 8])                                           # legs apart
+    rng = np.random.default_rng(1)
+    states = truth_map[:, :, None] + rng.normal(0, 1, (T, 10, n, 5))       # (T, 10, n, 5)
+    weights = rng.dirichlet(np.ones(n), size=(T, 10))                        # (T, 10, n)
+    joint = truth_map[:, None] + rng.normal(0, 1, (T, S, 10, 5))            # (T, S, 10, 5)
+    chosen = {"map": truth_map.copy(), "states": states.copy(), "weights": weights.copy(),
+              "joint": joint.copy()}
+    for name, axis in (("map", 1), ("states", 1), ("weights", 1), ("joint", 2)):
+        chosen[name][wrong] = np.take(chosen[name][wrong], legs, axis=axis)  # read wrong
+    ex = keep_limb_identity(chosen, np.ones(T, bool), Nbp2dConfig(), None)
+    np.testing.assert_array_equal(np.flatnonzero(ex["legs"]), wrong)
+    assert not ex["arms"].any()
+    np.testing.assert_allclose(chosen["map"], truth_map)
+    np.testing.assert_allclose(chosen["states"], states)
+    np.testing.assert_allclose(chosen["weights"], weights)
+    np.testing.assert_allclose(chosen["joint"], joint)
+    assert keep_limb_identity(chosen, np.ones(T, bool), Nbp2dConfig(limb_identity=False),
+                              None) is None
