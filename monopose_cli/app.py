@@ -195,6 +195,10 @@ def nbp2d_cmd(run: Path = typer.Argument(..., help="A run folder with proposals.
         r = run_nbp2d(run, model, cfg, jobs, force, not quiet, list(frames), labels)
     typer.echo(f"{r['out']} is up to date ({r['frames']} frames)" if r["cached"] else
                f"wrote {r['out']} ({r['frames']} frames)")
+    if "exchanged" in r:
+        typer.echo("limb identity: " + ", ".join(f"{p} read the other way in {n} frames"
+                                                 for p, n in r["exchanged"].items())
+                   + " (map/exchanged)")
     for p in r["figures"]:
         typer.echo(f"figure: {p}")
     if truth is not None:

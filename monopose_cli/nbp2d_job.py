@@ -181,8 +181,10 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
                       "map": f["map/X"][()]}
             if figures and "proposals/states" in f:   # the second pass's own (colour)
                 states = f["proposals/states"][()]
+            exchanged = f["map/exchanged"][()] if "map/exchanged" in f else None
         written = [str(p) for p in write_figures(run_dir, video, states, chosen, figures or [])]
-        return {"out": str(out), "frames": info.n_frames, "figures": written, "cached": True}
+        return {"out": str(out), "frames": info.n_frames, "figures": written, "cached": True,
+                **exchange_counts(exchanged)}
     person = person_mask(run_dir / "proposals.h5")
     colour = None
     if config.colour_weight > 0:
@@ -273,7 +275,9 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
               f"{format_frames(np.flatnonzero(~person).tolist())} (their poses are "
               f"guesses; `person` in nbp2d.h5 marks them)", file=sys.stderr)
     written = [str(p) for p in write_figures(run_dir, video, states, chosen, figures or [])]
-    return {"out": str(out), "frames": T, "figures": written, "cached": False}
+    counts = exchange_counts(None if exchanges is None else
+                             np.stack([exchanges[p] for p in nbp2d.LIMB_PAIRS], 1))
+    return {"out": str(out), "frames": T, "figures": written, "cached": False, **counts}
 
 
 def keep_limb_identity(chosen: dict, person: np.ndarray, config: nbp2d.Nbp2dConfig,
@@ -296,6 +300,13 @@ def keep_limb_identity(chosen: dict, person: np.ndarray, config: nbp2d.Nbp2dConf
         if name in chosen:
             chosen[name] = nbp2d.apply_exchanges(chosen[name], exchanges, axis)
     return exchanges
+
+
+def exchange_counts(exchanged: np.ndarray | None) -> dict:
+    """``{"exchanged": {pair: frames}}`` of a ``map/exchanged`` (T, 2) array, or {}."""
+    if exchanged is None:
+        return {}
+    return {"exchanged": {p: int(n) for p, n in zip(nbp2d.LIMB_PAIRS, exchanged.sum(0))}}
 
 
 # ---------------------------------------------------------------------- figures

@@ -213,6 +213,10 @@ def test_nbp2d_run_through_the_cli(tmp_path):
     assert err < 80, err
     assert (run / "figures" / "nbp2d_00001.png").stat().st_size > 10000
     assert "2D error of map/markers2d" in r.output
+    with h5py.File(run / "nbp2d.h5") as f:
+        arms, legs = f["map/exchanged"][()].sum(0)
+    assert (f"limb identity: arms read the other way in {arms} frames, legs read the other "
+            f"way in {legs} frames") in r.output, r.output
     # other heading-prior settings redo the view sequence (nbp2d.h5) but not the
     # per-frame work (nbp2d_views.h5 is not rewritten)
     views_file = run / "nbp2d_views.h5"
