@@ -32,7 +32,7 @@ from . import artifacts
 from .labels import Labels, read_labels
 from .proposals_job import (check_frame_count, format_frames, person_mask, read_frames,
                             read_proposal_config, read_run_inputs)
-from .runner import frame_rng, map_tasks, run_per_frame, up_to_date
+from .runner import chunks_of, frame_rng, map_tasks, run_per_frame, up_to_date
 
 FRAMES_NAME = "nbp2d_views.h5"
 OUT_NAME = "nbp2d.h5"
@@ -229,7 +229,12 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         posterior = f["posterior"][()]
         if "proposals" in f:
             states = f["proposals"][()]
-    exchanges = keep_limb_identity(chosen, person, config, labels)
+    edge_gain = None
+    if config.limb_identity and config.identity_edge_weight > 0:
+        edge_gain = identity_edge_gain(video, background, model, chosen["map"],
+                                       views[np.arange(len(path)), path], person, config,
+                                       jobs, progress)
+    exchanges = keep_limb_identity(chosen, person, config, labels, edge_gain)
     X = chosen["map"].astype(float)
     markers = markers2d_from_states(X)
     with artifacts.atomic_h5(out) as f:
@@ -280,8 +285,50 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
     return {"out": str(out), "frames": T, "figures": written, "cached": False, **counts}
 
 
+@dataclass
+class IdentityEdgeTask:
+    """:func:`stages.nbp2d.exchange_edge_gain` of a chunk of frames' chosen readings
+    (runs in a worker)."""
+
+    video: Path
+    background: np.ndarray | None
+    model: LimbModel
+    band_px: int
+    weight: float
+
+    def __call__(self, frames: list[int], X: np.ndarray, views: np.ndarray) -> np.ndarray:
+        """(n, 2) gains, in the order of ``nbp2d.LIMB_PAIRS``, of frames (n,) with
+        readings X (n, 10, 5) in views (n,)."""
+        out = []
+        for img, x, v in zip(read_frames(self.video, frames), X, views):
+            distance = nbp2d.edge_distance_map(compute_features(img, self.background),
+                                               self.band_px)
+            gain = nbp2d.exchange_edge_gain(distance, self.model, int(v), x, self.weight)
+            out.append([gain[p] for p in nbp2d.LIMB_PAIRS])
+        return np.array(out, float).reshape(len(frames), len(nbp2d.LIMB_PAIRS))
+
+
+def identity_edge_gain(video: Path, background, model: LimbModel, X: np.ndarray,
+                       views: np.ndarray, person: np.ndarray, config: nbp2d.Nbp2dConfig,
+                       jobs: int, progress: bool) -> dict[str, np.ndarray]:
+    """The image edges' say (log units, per pair (T,)) in exchanging each frame's
+    chosen reading X (T, 10, 5), in views (T,): every frame with a person read once
+    more (its features and edge distances; ``nbp2d.edge_band_px``), 0 elsewhere."""
+    gain = np.zeros((len(X), len(nbp2d.LIMB_PAIRS)))
+    frames = np.flatnonzero(person)
+    chunks = chunks_of(frames.tolist(), 8)
+    task = IdentityEdgeTask(video, background, model, config.edge_band_px,
+                            config.identity_edge_weight)
+    results = map_tasks(task, [(c, X[c].astype(float), views[c]) for c in chunks], jobs,
+                        progress, "nbp2d: limb identity", [len(c) for c in chunks])
+    for c, g in zip(chunks, results):
+        gain[c] = g
+    return {p: gain[:, i] for i, p in enumerate(nbp2d.LIMB_PAIRS)}
+
+
 def keep_limb_identity(chosen: dict, person: np.ndarray, config: nbp2d.Nbp2dConfig,
-                       labels: Labels | None) -> dict | None:
+                       labels: Labels | None,
+                       edge_gain: dict[str, np.ndarray] | None = None) -> dict | None:
     """The chosen readings (``chosen``'s map, states, weights and joint samples, changed
     in place) with the arms and the legs exchanged where :func:`stages.nbp2d.limb_exchanges`
     says so; a labelled frame takes the reading nearer its labels. The proposals (and
@@ -295,7 +342,7 @@ def keep_limb_identity(chosen: dict, person: np.ndarray, config: nbp2d.Nbp2dConf
                               labels=labels.markers2d, sigma_px=config.label_sigma_px)
     exchanges = nbp2d.limb_exchanges(markers2d_from_states(chosen["map"].astype(float)),
                                      person, config.identity_motion_px,
-                                     config.identity_cost, label_prior)
+                                     config.identity_cost, label_prior, edge_gain)
     for name, axis in (("map", 1), ("states", 1), ("weights", 1), ("joint", 2)):
         if name in chosen:
             chosen[name] = nbp2d.apply_exchanges(chosen[name], exchanges, axis)

@@ -95,6 +95,9 @@ class Nbp2dConfig:
                                    # walking train renders: 79.3 -> 52.8 px summed;
                                    # dancing.toml turns it off)
     identity_motion_px: float = 10.0  # a marker's typical motion between frames there
+    identity_edge_weight: float = 20.0  # the image edges' say in it (exchange_edge_gain;
+                                   # 10 walking train renders, the pass's 2D summed: 52.8
+                                   # px at 0, 52.2 at 10, 50.7 at 20 and 30, 55.8 at 50)
     identity_cost: float = 0.5     # and the cost (log units) of each frame whose pair
                                    # is read the other way than the 2D stage read it
                                    # (5 of those renders: 24.5 px summed, 23.9-26.5
@@ -106,7 +109,7 @@ class Nbp2dConfig:
     SEQUENCE_SETTINGS: ClassVar[tuple] = ("view_switch_cost", "motion_px", "heading_speed",
                                           "heading_sigma", "label_sigma_px", "edge_weight",
                                           "limb_identity", "identity_motion_px",
-                                          "identity_cost")
+                                          "identity_cost", "identity_edge_weight")
 
     def per_frame_settings(self) -> dict:
         """The settings :func:`infer_frame` reads: the key of per-frame results, which
@@ -471,7 +474,8 @@ def _marker_permutation(pair: str) -> np.ndarray:
 
 
 def limb_exchanges(markers2d: np.ndarray, person: np.ndarray, motion_px: float,
-                   cost: float, label_prior=None) -> dict[str, np.ndarray]:
+                   cost: float, label_prior=None,
+                   edge_gain: dict[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
     """Which frames' arms and legs to read the other way round, so that each limb keeps
     its identity over the video.
 
@@ -482,11 +486,13 @@ def limb_exchanges(markers2d: np.ndarray, person: np.ndarray, motion_px: float,
     ones were. For each pair on its own, the exchange e_t in {0, 1} of every frame is
     chosen by Viterbi, maximising
 
-        - sum_t c e_t - sum_t |M_t(e_t) - M_t+1(e_t+1)|^2 / (2 sigma^2)
+        sum_t (g_t - c) e_t - sum_t |M_t(e_t) - M_t+1(e_t+1)|^2 / (2 sigma^2)
 
     with M_t(e) the pair's six markers (px) read with exchange e, sigma
-    ``motion_px`` and c ``cost``: an exchange must buy more continuity than it costs,
-    so a frame keeps the 2D stage's reading unless its neighbours say otherwise.
+    ``motion_px``, c ``cost`` and g_t what the frame's own image says for the exchange
+    (``edge_gain``, :func:`exchange_edge_gain`; 0 without): an exchange must buy more
+    continuity and image evidence than it costs, so a frame keeps the 2D stage's
+    reading unless its neighbours or its edges say otherwise.
     Frames without a person (``person`` False) link to nothing, and so do two frames
     whose pair has a non-finite marker. The cost of a link is symmetric in its two
     frames, so the chain reads the same either way.
@@ -495,6 +501,7 @@ def limb_exchanges(markers2d: np.ndarray, person: np.ndarray, motion_px: float,
     ----------
     markers2d : ndarray of shape (T, 15, 2)   the chosen readings' markers (px)
     person : ndarray of shape (T,), bool
+    edge_gain : optional dict pair name -> ndarray (T,), g_t in log units
     label_prior : optional f(markers2d (T, 2, 15, 2)) -> (T, 2), what labelled
         frames add to each frame's two readings (:func:`label_log_prior`): where the
         two differ by more than ``LABEL_HOLD``, the frame takes the reading nearer its
@@ -518,12 +525,27 @@ def limb_exchanges(markers2d: np.ndarray, person: np.ndarray, motion_px: float,
         pairwise = np.where(linked_move, -move / (2 * motion_px ** 2), 0.0)
         unary = np.zeros((len(m), 2))
         unary[:, 1] = -cost
+        if edge_gain is not None:
+            unary[:, 1] += np.nan_to_num(edge_gain[pair])
         if label_prior is not None:      # a labelled frame keeps the reading nearer
             lp = label_prior(both)        # its labels, whatever its neighbours say
             held = np.abs(lp[:, 0] - lp[:, 1]) > LABEL_HOLD
             unary[held, np.argmin(lp[held], axis=1)] = -np.inf
         out[pair] = nbp.viterbi(unary, pairwise) == 1
     return out
+
+
+def exchange_edge_gain(distance: np.ndarray, model: LimbModel, view: int, X: np.ndarray,
+                       weight: float) -> dict[str, float]:
+    """What one frame's image edges say (log units) for exchanging each limb pair of
+    its reading X (10, 5) in ``view``: ``weight`` times how much nearer the edges the
+    exchanged reading's visible outline lies (:func:`occlusion_edge_px`, the view
+    sequence's own term): the silhouette is the same, but the front limb's outline,
+    which the view's depth order puts on the other limb, is not."""
+    base = occlusion_edge_px(distance, model, view, X)
+    return {pair: weight * (base - occlusion_edge_px(distance, model, view,
+                                                       X[exchange_permutation(pair)]))
+            for pair in LIMB_PAIRS}
 
 
 def apply_exchanges(a: np.ndarray, exchanges: dict[str, np.ndarray],

@@ -14,9 +14,9 @@ from monopose_cli.app import app
 from stages.features import features_from_fg
 from stages.limbs2d import DIRECTED_EDGES, KINEMATIC_EDGES, LimbModel
 from stages.body.skeleton import MARKER_INDEX
-from stages.nbp2d import (_likelihood, apply_exchanges, choose_views, exchange_permutation,
-                          ground_points, heading_log_prior, joint_map, label_log_prior,
-                          limb_exchanges)
+from stages.nbp2d import (LABEL_HOLD, _likelihood, apply_exchanges, choose_views,
+                          exchange_permutation, ground_points, heading_log_prior, joint_map,
+                          label_log_prior, limb_exchanges)
 from stages.proposals import part_log_likelihood
 
 ROOT = __import__("pathlib").Path(__file__).resolve().parent.parent
@@ -277,10 +277,13 @@ def test_nbp2d_run_through_the_cli(tmp_path):
             cand = markers2d_from_states(np.concatenate(variants))        # (4k, 15, 2)
             err = np.linalg.norm(cand - g["markers2d"][t], axis=-1).sum(-1)
             got = np.linalg.norm(f["map/markers2d"][t] - g["markers2d"][t], axis=-1).sum()
-            # the labelled frame's reading is one of them, and as near the labels as
-            # the nearest candidate read as the 2D stage read it
+            # the labelled frame's reading is one of them, and as probable under the
+            # labels as the nearest candidate read as the 2D stage read it, up to what
+            # the pass leaves to the edges and continuity (LABEL_HOLD for each pair)
             assert np.min(np.abs(err - got)) < 1e-3, (t, got, err)
-            assert got <= err[:len(maps)].min() + 1e-3, (t, got, err)
+            lp = lambda m: -0.5 * np.sum((m - g["markers2d"][t]) ** 2) / 10.0 ** 2
+            best = max(lp(c) for c in cand[:len(maps)])
+            assert lp(f["map/markers2d"][t][()]) >= best - 2 * LABEL_HOLD - 1e-6, (t, got, err)
         exchanged = f["map/exchanged"][()]
         assert exchanged.shape == (T, 2) and exchanged.dtype == bool
         # every frame's reading is a candidate with its arms / legs exchanged as
@@ -359,6 +362,17 @@ def test_occlusion_edges_tell_which_limb_is_in_front():
     # no edges at all: every point at the truncation
     none = edge_distance_map(SimpleNamespace(fg=feats.fg, edges=np.zeros((H, W), bool)), 3)
     assert occlusion_edge_px(none, left_front, 0, X) == EDGE_TRUNCATE_PX
+    # the limb-identity pass's image term: in a view whose depth order puts the right
+    # thigh in front, the reading with the legs exchanged (the old left thigh now the
+    # right one, in front) explains the edges, so the edges say "exchange" by weight
+    # times the difference; in the other view they say "keep"; the arms, apart and
+    # unoccluded, are indifferent
+    from stages.nbp2d import exchange_edge_gain
+    gain = exchange_edge_gain(dist, right_front, 0, X, 20.0)
+    assert gain["legs"] == pytest.approx(20.0 * (bad - good))
+    assert gain["arms"] == 0.0
+    assert exchange_edge_gain(dist, left_front, 0, X, 20.0)["legs"] == \
+        pytest.approx(-20.0 * (bad - good))
 
 
 LEGS_L = [MARKER_INDEX[n] for n in ("left_hip", "left_knee", "left_ankle")]
@@ -411,6 +425,15 @@ def test_limb_exchange_costs_against_the_continuity_it_buys():
     # a frame without a person links to nothing: its reading is kept as it is
     person[1] = False
     assert not limb_exchanges(m, person, 10.0, 0.1)["legs"].any()
+    # the image's say: a still scene, the edges for exchanging the legs in frames 3-5
+    # by g each; at a cost of 2 a frame that gains 3 g - 3 x 2 - two jumps of 3, so
+    # g = 5 exchanges them (+3), g = 3.5 not (-1.5); all 9 frames would gain 3 g - 18
+    still = np.zeros((9, 15, 2))
+    still[:, LEGS_R, 0] = 10.0
+    for g, expected in ((5.0, [3, 4, 5]), (3.5, [])):
+        gain = {"arms": np.zeros(9), "legs": np.where(np.isin(np.arange(9), [3, 4, 5]), g, 0.0)}
+        got = limb_exchanges(still, np.ones(9, bool), 10.0, 2.0, edge_gain=gain)
+        np.testing.assert_array_equal(np.flatnonzero(got["legs"]), expected)
 
 
 def test_labelled_frames_hold_their_left_and_right():
