@@ -199,6 +199,7 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.nbp2d.label_sigma_px > 0, "nbp2d.label_sigma_px", "must be > 0"),
         (cfg.nbp2d.identity_motion_px > 0, "nbp2d.identity_motion_px", "must be > 0"),
         (cfg.nbp2d.identity_cost >= 0, "nbp2d.identity_cost", "must be >= 0"),
+        (cfg.nbp2d.identity_edge_weight >= 0, "nbp2d.identity_edge_weight", "must be >= 0"),
         (cfg.track.label_sigma_px > 0, "track.label_sigma_px", "must be > 0"),
         (cfg.predict.poses_2d >= 1, "predict.poses_2d", "must be >= 1"),
         (cfg.predict.train_noise_px >= 0, "predict.train_noise_px", "must be >= 0"),

@@ -291,7 +291,7 @@ class IdentityEdgeTask:
     (runs in a worker)."""
 
     video: Path
-    background: np.ndarray | None
+    background: np.ndarray
     model: LimbModel
     band_px: int
     weight: float

@@ -541,7 +541,8 @@ def exchange_edge_gain(distance: np.ndarray, model: LimbModel, view: int, X: np.
     its reading X (10, 5) in ``view``: ``weight`` times how much nearer the edges the
     exchanged reading's visible outline lies (:func:`occlusion_edge_px`, the view
     sequence's own term): the silhouette is the same, but the front limb's outline,
-    which the view's depth order puts on the other limb, is not."""
+    which the view's depth order puts on the other limb, is not. Each pair's gain is
+    taken with the other pair as X reads it."""
     base = occlusion_edge_px(distance, model, view, X)
     return {pair: weight * (base - occlusion_edge_px(distance, model, view,
                                                        X[exchange_permutation(pair)]))

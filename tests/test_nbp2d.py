@@ -1,4 +1,5 @@
 """nbp2d: the view sequence against brute force, and a small run through the CLI."""
+import dataclasses
 import itertools
 from functools import partial
 
@@ -213,6 +214,38 @@ def test_nbp2d_run_through_the_cli(tmp_path):
     assert err < 80, err
     assert (run / "figures" / "nbp2d_00001.png").stat().st_size > 10000
     assert "2D error of map/markers2d" in r.output
+    # the limb-identity pass's wiring: its image term read at each frame's chosen view
+    # and pre-exchange reading (whose edge term is the stored map/edge_px), weighted by
+    # identity_edge_weight, gives back map/exchanged
+    from monopose_cli.nbp2d_job import identity_edge_gain
+    from monopose_cli.proposals_job import read_run_inputs
+    from stages import nbp2d as nbp2d_stage
+    from stages.body.state2d import markers2d_from_states
+    from monopose_cli import artifacts
+    video, _, background, _ = read_run_inputs(run)
+    model, _ = artifacts.load_limb_model(tmp_path / "body2d.h5")
+    cfg = nbp2d_stage.Nbp2dConfig()
+    with h5py.File(run / "nbp2d.h5") as f:
+        ex, X, view = f["map/exchanged"][()], f["map/X"][()].astype(float), f["view"][()]
+        person, stored_edge = f["person"][()], f["map/edge_px"][()]
+    pre = apply_exchanges(X, {"arms": ex[:, 0], "legs": ex[:, 1]}, axis=1)
+    gain = identity_edge_gain(video, background, model, pre, view, person, cfg, 1, False)
+    assert any(np.any(g != 0) for g in gain.values()), gain
+    again = limb_exchanges(markers2d_from_states(pre), person, cfg.identity_motion_px,
+                           cfg.identity_cost, edge_gain=gain)
+    np.testing.assert_array_equal(np.stack([again["arms"], again["legs"]], 1), ex)
+    half = identity_edge_gain(video, background, model, pre, view, person,
+                              dataclasses.replace(cfg, identity_edge_weight=10.0), 1, False)
+    np.testing.assert_allclose(half["legs"], gain["legs"] / 2, atol=1e-9)
+    from stages.features import compute_features
+    from monopose_cli.proposals_job import read_frames
+    img = next(iter(read_frames(video, [0])))
+    dist = nbp2d_stage.edge_distance_map(compute_features(img, background), cfg.edge_band_px)
+    assert nbp2d_stage.occlusion_edge_px(dist, model, int(view[0]), pre[0]) == \
+        pytest.approx(float(stored_edge[0]), abs=1e-4)
+    direct = nbp2d_stage.exchange_edge_gain(dist, model, int(view[0]), pre[0], 20.0)
+    assert [gain[p][0] for p in ("arms", "legs")] == \
+        pytest.approx([direct["arms"], direct["legs"]], abs=1e-9)
     with h5py.File(run / "nbp2d.h5") as f:
         arms, legs = f["map/exchanged"][()].sum(0)
     assert (f"limb identity: arms read the other way in {arms} frames, legs read the other "
@@ -373,6 +406,13 @@ def test_occlusion_edges_tell_which_limb_is_in_front():
     assert gain["arms"] == 0.0
     assert exchange_edge_gain(dist, left_front, 0, X, 20.0)["legs"] == \
         pytest.approx(-20.0 * (bad - good))
+    # the depth order is the given view's: in view 3 the right thigh is in front, in
+    # view 0 neither (a model whose order depends on the view)
+    by_view = SimpleNamespace(occluders=lambda v, p: [8] if (v == 3 and p == 6) else [])
+    assert exchange_edge_gain(dist, by_view, 3, X, 20.0)["legs"] == \
+        pytest.approx(20.0 * (bad - good))
+    unordered = exchange_edge_gain(dist, by_view, 0, X, 20.0)["legs"]
+    assert abs(unordered) < 0.5 * 20.0 * (bad - good), unordered
 
 
 LEGS_L = [MARKER_INDEX[n] for n in ("left_hip", "left_knee", "left_ankle")]
