@@ -235,6 +235,8 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
                                        views[np.arange(len(path)), path], person, config,
                                        jobs, progress)
     exchanges = keep_limb_identity(chosen, person, config, labels, edge_gain)
+    exchanged = None if exchanges is None else \
+        np.stack([exchanges[p] for p in nbp2d.LIMB_PAIRS], 1)          # (T, 2)
     X = chosen["map"].astype(float)
     markers = markers2d_from_states(X)
     with artifacts.atomic_h5(out) as f:
@@ -257,9 +259,8 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
         d.attrs["about"] = ("the visible outline's mean distance to image edges (px, "
                             "nbp2d.occlusion_edge_px; the view sequence's edge term)")
         f.create_dataset("person", data=person)
-        if exchanges is not None:
-            d = f.create_dataset("map/exchanged",
-                                 data=np.stack([exchanges[p] for p in nbp2d.LIMB_PAIRS], 1))
+        if exchanged is not None:
+            d = f.create_dataset("map/exchanged", data=exchanged)
             d.attrs["names"] = json.dumps(list(nbp2d.LIMB_PAIRS))
             d.attrs["about"] = ("the frames whose arms / legs were read the other way round "
                                 "to keep each limb's identity (nbp2d.limb_identity); "
@@ -280,9 +281,8 @@ def run_nbp2d(run_dir: Path, model_path: Path, config: nbp2d.Nbp2dConfig, jobs: 
               f"{format_frames(np.flatnonzero(~person).tolist())} (their poses are "
               f"guesses; `person` in nbp2d.h5 marks them)", file=sys.stderr)
     written = [str(p) for p in write_figures(run_dir, video, states, chosen, figures or [])]
-    counts = exchange_counts(None if exchanges is None else
-                             np.stack([exchanges[p] for p in nbp2d.LIMB_PAIRS], 1))
-    return {"out": str(out), "frames": T, "figures": written, "cached": False, **counts}
+    return {"out": str(out), "frames": T, "figures": written, "cached": False,
+            **exchange_counts(exchanged)}
 
 
 @dataclass

@@ -38,7 +38,7 @@ from scipy.ndimage import gaussian_filter1d, median_filter
 from scipy.special import logsumexp
 
 from . import nbp, union2d
-from .body.skeleton import MARKER_INDEX, N_PARTS, PART_MIRROR
+from .body.skeleton import MARKER_INDEX, MARKER_MIRROR, N_PARTS, PART_AXES, PART_MIRROR
 from .body.state2d import markers2d_from_states, part_corners
 from .chamfer import distance_to, person_edges
 from .limbs2d import KINEMATIC_EDGES, N_VIEWS, LimbModel, mirror_view, wrap_angle
@@ -441,13 +441,9 @@ def choose_views(views: np.ndarray, scores: np.ndarray, switch_cost: float,
 
 # ------------------------------------------------------------------ limb identity
 #: The limb pairs whose left and right members a frame's reading may have exchanged on
-#: its own: their left and right parts (indices of PART_NAMES) and markers.
-LIMB_PAIRS = {
-    "arms": ((2, 3), (4, 5), ("left_shoulder", "left_elbow", "left_wrist"),
-             ("right_shoulder", "right_elbow", "right_wrist")),
-    "legs": ((6, 7), (8, 9), ("left_hip", "left_knee", "left_ankle"),
-             ("right_hip", "right_knee", "right_ankle")),
-}
+#: its own: name -> (left parts, right parts), indices of PART_NAMES (the block
+#: ascent's own pairs, :data:`stages.union2d.LIMB_PAIRS`).
+LIMB_PAIRS = dict(zip(("arms", "legs"), union2d.LIMB_PAIRS))
 
 
 #: How much more probable (log units) a labelled frame's nearer reading must be under
@@ -457,19 +453,26 @@ LABEL_HOLD = 1.0
 
 def exchange_permutation(pair: str) -> np.ndarray:
     """The part permutation (10,) that exchanges the left and right members of
-    ``pair`` ("arms" or "legs"): ``X[perm]`` is the reading with them exchanged."""
-    left, right = LIMB_PAIRS[pair][:2]
+    ``pair`` ("arms" or "legs"): ``X[perm]`` is the reading with them exchanged
+    (:data:`PART_MIRROR` on the pair's parts)."""
+    parts = list(sum(LIMB_PAIRS[pair], ()))
     perm = np.arange(N_PARTS)
-    perm[list(left) + list(right)] = list(right) + list(left)
+    perm[parts] = np.asarray(PART_MIRROR)[parts]
     return perm
 
 
+def _pair_markers(pair: str) -> list[int]:
+    """The pair's six markers (indices of MARKER_NAMES): its parts' axis ends."""
+    names = [n for p in sum(LIMB_PAIRS[pair], ()) for n in PART_AXES[p]]
+    return sorted({MARKER_INDEX[n] for n in names})
+
+
 def _marker_permutation(pair: str) -> np.ndarray:
-    """The marker permutation (15,) of :func:`exchange_permutation`."""
-    left, right = LIMB_PAIRS[pair][2:]
+    """The marker permutation (15,) of :func:`exchange_permutation`
+    (:data:`MARKER_MIRROR` on the pair's markers)."""
+    idx = _pair_markers(pair)
     perm = np.arange(len(MARKER_INDEX))
-    i, j = [MARKER_INDEX[n] for n in left], [MARKER_INDEX[n] for n in right]
-    perm[i + j] = j + i
+    perm[idx] = np.asarray(MARKER_MIRROR)[idx]
     return perm
 
 
@@ -516,10 +519,8 @@ def limb_exchanges(markers2d: np.ndarray, person: np.ndarray, motion_px: float,
     linked = person[:-1] & person[1:]                                  # (T-1,)
     out = {}
     for pair in LIMB_PAIRS:
-        left, right = LIMB_PAIRS[pair][2:]
-        idx = [MARKER_INDEX[n] for n in left + right]
         both = np.stack([m, m[:, _marker_permutation(pair)]], axis=1)   # (T, 2, 15, 2)
-        M = both[:, :, idx]                                             # (T, 2, 6, 2)
+        M = both[:, :, _pair_markers(pair)]                             # (T, 2, 6, 2)
         move = np.sum((M[:-1, :, None] - M[1:, None]) ** 2, axis=(-1, -2))   # (T-1, 2, 2)
         linked_move = linked[:, None, None] & np.isfinite(move)
         pairwise = np.where(linked_move, -move / (2 * motion_px ** 2), 0.0)
