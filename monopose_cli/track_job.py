@@ -11,7 +11,8 @@ body's radii scaled to it, until the width measured moves less than
 ``track.width_settle`` (at most ``track.width_passes`` measurements); then
 ``track.rounds`` rounds of
 the combined track's limbs re-seated on the images (stages.limbs3d) and its smoothing
-over time (with one more fit to the images between two smoothings). The artifact is
+over time (with ``track.refit_root_m`` > 0, one more fit to the images between two
+smoothings). The artifact is
 written atomically and reused when its config and inputs are unchanged; a killed run
 leaves no ``track.h5`` and simply runs again.
 """

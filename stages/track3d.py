@@ -98,7 +98,8 @@ class TrackConfig:
                                     # combination (label_log_prior)
     refit_root_m: float = 0.3       # the smoothed track fitted to the images once more,
                                     # root prior std (m) around it, and smoothed again
-                                    # (0: off; chosen on the train renders)
+                                    # (0: off; chosen on the train renders; walking.toml
+                                    # turns it off, dancing keeps it)
     outlier_weight: float = 0.0     # weight of psi^T's broad component (0: the paper's)
     outlier_scale: float = 10.0     # its standard deviations, in units of Sigma_T's
     refine_iter: int = 6            # LM iterations fitting each tracked pose to its image

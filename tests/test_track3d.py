@@ -713,3 +713,29 @@ def test_width_passes_settle_on_the_measurements_fixed_point():
     used.clear()
     assert settle_width(measure, track_with, 1.0, track3d.TrackConfig(fit_width=False))[0] == 1.0
     assert not used
+
+
+def test_a_round_without_the_refit_is_the_smoothing_alone():
+    # track.refit_root_m = 0 (walking.toml): the round's second half, the fit to the
+    # images between two smoothings, is skipped and no image is read; with it (the
+    # default, dancing) the smoothed poses are fitted to their frames, so they explain
+    # them better than the smoothing alone
+    import dataclasses
+
+    from monopose_cli.track_job import smooth_and_refit
+    T = 6
+    clip, cam, feats = rendered_features("walker/turn_left1", slice(0, T), list(range(T)))
+    Y = clip.Y[:T].copy()
+    Y[:, 2] += np.random.default_rng(9).normal(0, 0.1, T)     # jitter in depth
+    config, chamfer_config = track3d.TrackConfig(), chamfer.ChamferConfig()
+    smoothed = track3d.smooth_track(Y, clip.fps, config.smooth_s)
+    off = smooth_and_refit(Y, cam, None, None, chamfer_config,
+                           dataclasses.replace(config, refit_root_m=0.0), clip.fps, 1,
+                           False, None)
+    np.testing.assert_array_equal(off, smoothed)
+    on = smooth_and_refit(Y, cam, feats, np.ones(T, bool), chamfer_config, config,
+                          clip.fps, 1, False, None)
+    assert np.abs(on - smoothed).max() > 1e-3
+    px = lambda Z: np.mean([chamfer.mean_distance(Z[t][None], cam, feats[t],
+                                                  chamfer_config)[0] for t in range(T)])
+    assert px(on) < px(smoothed)
