@@ -219,6 +219,7 @@ def validate(cfg: ActionConfig, source: str = "config") -> ActionConfig:
         (cfg.track.motion_m_per_s > 0, "track.motion_m_per_s", "must be > 0"),
         (cfg.track.heading_depth_noise >= 0, "track.heading_depth_noise", "must be >= 0"),
         (cfg.track.mirror_refine_iter >= 0, "track.mirror_refine_iter", "must be >= 0"),
+        (cfg.track.reading_edge_weight >= 0, "track.reading_edge_weight", "must be >= 0"),
         (cfg.track.smooth_s >= 0, "track.smooth_s", "must be >= 0"),
         (cfg.track.refit_root_m >= 0, "track.refit_root_m", "must be >= 0"),
         (cfg.track.width_tolerance >= 0, "track.width_tolerance", "must be >= 0"),

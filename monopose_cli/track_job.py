@@ -597,7 +597,14 @@ def resolve_readings(scene: TrackScene, runs: list, path: np.ndarray,
     (perspective, and the exchanged limbs' depths, make its image differ a little).
     The combination then maximises
 
-        sum_t [log phi(I_t | Y_t) + log p(v_t | f(Y_t))] - jump costs.
+        sum_t [log phi(I_t | Y_t) + log p(v_t | f(Y_t)) - w_e D_edge(Y_t)] - jump costs,
+
+    D_edge the visible outline's mean distance to the image edges (px,
+    :func:`outline_edge_costs`) and w_e ``config.reading_edge_weight``: a pose and its
+    depth mirror draw their limbs in the opposite depth order, so where limbs overlap
+    only the right reading's visible outline lies on the edges; log phi weighs that
+    little against the silhouette, and where the heading prior errs (a turn's end, when
+    the velocity measured over ``HEADING_SMOOTH_S`` lags the facing) it decides.
 
     The scene's labelled frames (:meth:`TrackScene.label_prior`) join that sum.
 
@@ -625,10 +632,23 @@ def resolve_readings(scene: TrackScene, runs: list, path: np.ndarray,
     runs = runs + new_runs
     poses = np.concatenate([poses] + new_poses, 1)                       # (T, BK, 47)
     ll = np.stack([r.log_likelihood for r in runs], 1)
+    if config.reading_edge_weight > 0:
+        ll = ll - config.reading_edge_weight * outline_edge_costs(sc, poses, chamfer_config)
     prior = track3d.track_heading_prior(sc.heading, poses, poses[np.arange(T), path, :3],
                                         sc.camera.centre, sc.fps, config.heading_depth_noise)
     return runs, track3d.combine_runs(poses, ll + (prior + sc.label_prior(poses)),
                                       config.motion_m_per_s / sc.fps)
+
+
+def outline_edge_costs(scene: TrackScene, poses: np.ndarray, chamfer_config) -> np.ndarray:
+    """D_edge (T, K): each candidate's visible outline points' mean distance (px) to its
+    frame's image edges (:func:`stages.chamfer.edge_term`, occluded points left out), for
+    candidates (T, K, 47); 0 at frames without a person."""
+    out = np.zeros(poses.shape[:2])
+    for t in np.flatnonzero(scene.person):
+        out[t] = chamfer.chamfer_costs(poses[t], scene.camera, scene.feats[t],
+                                       chamfer_config)["edge"]
+    return out
 
 
 def chosen_smoothed(smoothed: np.ndarray, path: np.ndarray, camera,

@@ -60,6 +60,15 @@ class TrackConfig:
     heading_depth_noise: float = 0.1  # the track's velocity noise along the viewing ray
                                     # (m/s; train renders: rms 0.04-0.10)
     mirror_refine_iter: int = 3     # LM iterations fitting each mirrored candidate
+    reading_edge_weight: float = 10.0  # that combination also takes each candidate's
+                                    # visible-outline edge distance (px, chamfer
+                                    # edge_term) times this off its score: a pose and its
+                                    # depth mirror draw their limbs in the opposite depth
+                                    # order, and only the right one's visible outline
+                                    # lies on the image edges (0: off; 14 walking train
+                                    # renders, track only, seeds 0 / 1: 699.0 / 713.4 mm
+                                    # summed at 0, 677.9 / 683.9 at 10, 686.2 / 706.2 at
+                                    # 30; four dance train renders 1232.6 -> 1117.6 at 10)
     limb_exchanges: bool = False    # the limb exchange of every candidate (limb_exchange)
                                     # joins the depth mirrors in the combination (off: on
                                     # the 15 walking train renders, track only, 926.0 ->

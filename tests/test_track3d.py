@@ -739,3 +739,49 @@ def test_a_round_without_the_refit_is_the_smoothing_alone():
     px = lambda Z: np.mean([chamfer.mean_distance(Z[t][None], cam, feats[t],
                                                   chamfer_config)[0] for t in range(T)])
     assert px(on) < px(smoothed)
+
+
+def test_the_outline_edges_tell_a_pose_from_its_depth_mirror():
+    # a pose and its depth mirror project alike but draw their limbs in the opposite
+    # depth order: the true pose's visible outline lies on the frame's edges, the
+    # mirror's less so (a frame without a person costs 0)
+    from monopose_cli.track_job import TrackScene, outline_edge_costs
+    T = 8
+    clip, cam, feats = rendered_features("walker/turn_left1", slice(0, T), list(range(T)))
+    truth = clip.Y[:T]
+    mirror = track3d.normalise_pose(track3d.depth_mirror(truth, cam.centre))
+    person = np.ones(T, bool)
+    person[5] = False
+    scene = TrackScene(cam, feats, person, None, None, clip.fps, 1, False)
+    costs = outline_edge_costs(scene, np.stack([truth, mirror], 1), chamfer.ChamferConfig())
+    assert np.all(costs[5] == 0)
+    ok = person
+    assert np.all(costs[ok, 0] + 0.3 < costs[ok, 1])
+    np.testing.assert_allclose(costs[0], [chamfer.edge_term(chamfer.point_distances(
+        Y[None], cam, feats[0], chamfer.ChamferConfig(), dtype=np.float32))[0]
+        for Y in (truth[0], mirror[0])])
+
+
+def test_the_combination_reads_a_depth_mirror_right_by_the_outline_edges():
+    # one candidate per frame, the true pose's depth mirror, and a heading prior that
+    # points the wrong way (as the velocity does at a turn's end): without
+    # track.reading_edge_weight the combination keeps the mirror (path index 0), with
+    # it the depth mirror of that candidate (index 1, the true pose) wins on the edges
+    from monopose_cli.track_job import TrackScene, chosen_smoothed, combine_candidates
+
+    frames = np.arange(20, 28)
+    clip, cam, feats = rendered_features("walker/turn_left1", slice(0, 28), frames)
+    truth = clip.Y[frames]
+    wrong = track3d.normalise_pose(track3d.depth_mirror(truth, cam.centre))
+    candidates = [track3d.TrackResult(pose=wrong, particles=wrong[:, None],
+                                      weights=np.ones((len(frames), 1)))]
+    wrong_way = track3d.Heading(-0.3, 0.17)
+    scene = TrackScene(cam, feats, np.ones(len(frames), bool), None, wrong_way, clip.fps,
+                       1, False)
+    for weight, taken in ((0.0, 0), (30.0, 1)):
+        config = track3d.TrackConfig(refine_iter=0, reading_edge_weight=weight)  # no fit
+        res, smoothed, path = combine_candidates(scene, candidates, config,
+                                                 chamfer.ChamferConfig())
+        assert np.all(path == taken), (weight, path)
+    np.testing.assert_allclose(chosen_smoothed(smoothed, path, cam, config),
+                               track3d.normalise_pose(truth), atol=1e-9)
