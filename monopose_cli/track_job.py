@@ -159,20 +159,23 @@ def refine_poses(poses: np.ndarray, camera, feats: list, person: np.ndarray, cha
 
 def frame_log_likelihood(Y: np.ndarray, camera, feats: chamfer.ChamferFeatures,
                          chamfer_config: chamfer.ChamferConfig,
-                         stance: track3d.Stance | None, parts: tuple | None = None
-                         ) -> np.ndarray:
+                         stance: track3d.Stance | None, parts: tuple | None = None,
+                         edges: bool = False):
     """log phi(I | Y) + the stance prior (n,) of poses Y (n, 47) against one frame;
     with ``parts``, of poses that differ from Y[0] only in those parts (a limb's
-    configurations: :mod:`stages.part_likelihood` scores just them)."""
+    configurations: :mod:`stages.part_likelihood` scores just them); with ``edges``
+    (not with ``parts``), also D_edge (n,), the visible outline's mean distance to the
+    image edges (px, :func:`stages.chamfer.edge_term`) from the same Chamfer pass."""
     pts = forward_kinematics(Y).points           # once, for both terms
     if parts is None:
-        ll = chamfer.log_likelihood(Y, camera, feats, chamfer_config, pts)
+        costs = chamfer.chamfer_costs(Y, camera, feats, chamfer_config, pts)
+        ll = chamfer.costs_log_likelihood(costs, chamfer_config)
     else:
         ll = part_likelihood.changed_parts_log_likelihood(Y, parts, camera, feats,
                                                           chamfer_config, pts)
     if stance is not None:
         ll = ll + track3d.stance_log_prior(Y, stance, pts)
-    return ll
+    return (ll, costs["edge"]) if edges else ll
 
 
 @dataclass
@@ -217,15 +220,19 @@ class FrameLikelihood:
     stance: track3d.Stance | None
     person: np.ndarray
 
-    def __call__(self, t: int, Y: np.ndarray) -> np.ndarray:
+    def __call__(self, t: int, Y: np.ndarray, edges: bool = False):
+        """Frame t's log-likelihoods (n,) of poses Y (n, 47); with ``edges`` also their
+        D_edge (n,) (:func:`frame_log_likelihood`)."""
         if not self.person[t]:   # no person in the image: the temporal model bridges it
-            return np.zeros(len(Y))
+            return (np.zeros(len(Y)), np.zeros(len(Y))) if edges else np.zeros(len(Y))
         return frame_log_likelihood(Y, self.camera, self.feats[t], self.chamfer_config,
-                                    self.stance)
+                                    self.stance, edges=edges)
 
-    def frames(self, Y: np.ndarray) -> np.ndarray:
-        """The log-likelihoods (T, K) of every frame's candidate poses Y (T, K, 47)."""
-        return np.stack([self(t, Y[t]) for t in range(len(Y))])
+    def frames(self, Y: np.ndarray, edges: bool = False):
+        """The log-likelihoods (T, K) of every frame's candidate poses Y (T, K, 47);
+        with ``edges`` also their D_edge (T, K), 0 at frames without a person."""
+        out = [self(t, Y[t], edges) for t in range(len(Y))]
+        return tuple(np.stack(a) for a in zip(*out)) if edges else np.stack(out)
 
 
 @dataclass
@@ -325,13 +332,13 @@ def combine_candidates(scene: TrackScene, candidates: list, config: track3d.Trac
     if config.refine_iter > 0:
         poses = refine_poses(smoothed, sc.camera, sc.feats, sc.person, chamfer_config,
                              config, sc.jobs, sc.progress, sc.stance)
-    ll = loglik.frames(poses)                                          # (T, K)
+    ll, edge = loglik.frames(poses, edges=True)                        # (T, K) each
     for k, r in enumerate(runs):
         r.pose, r.log_likelihood = poses[:, k], ll[:, k]
     path = track3d.combine_runs(poses, ll + sc.label_prior(poses),
                                 config.motion_m_per_s / sc.fps)
     if sc.heading is not None:
-        runs, path = resolve_readings(sc, runs, path, loglik, chamfer_config, config)
+        runs, path = resolve_readings(sc, runs, path, loglik, chamfer_config, config, edge)
     return track3d.pick_path(runs, path), smoothed, path
 
 
@@ -581,7 +588,7 @@ def other_readings(config: track3d.TrackConfig, camera) -> list:
 
 
 def resolve_readings(scene: TrackScene, runs: list, path: np.ndarray,
-                     loglik: FrameLikelihood, chamfer_config, config
+                     loglik: FrameLikelihood, chamfer_config, config, edge: np.ndarray
                      ) -> tuple[list, np.ndarray]:
     """The combination again, with the other readings of every candidate
     (:func:`other_readings`: its depth mirror, and its limb exchange) as more candidates
@@ -599,9 +606,11 @@ def resolve_readings(scene: TrackScene, runs: list, path: np.ndarray,
 
         sum_t [log phi(I_t | Y_t) + log p(v_t | f(Y_t)) - w_e D_edge(Y_t)] - jump costs,
 
-    D_edge the visible outline's mean distance to the image edges (px,
-    :func:`outline_edge_costs`) and w_e ``config.reading_edge_weight``: a pose and its
-    depth mirror draw their limbs in the opposite depth order, so where limbs overlap
+    D_edge the visible outline's mean distance to the image edges (px: ``edge`` (T, K)
+    for the runs' poses, from the same pass as their log-likelihoods,
+    :meth:`FrameLikelihood.frames`, and likewise for the new readings) and w_e
+    ``config.reading_edge_weight``: a pose and its depth mirror draw their limbs in
+    the opposite depth order, so where limbs overlap
     only the right reading's visible outline lies on the edges; log phi weighs that
     little against the silhouette, and where the heading prior errs (a turn's end, when
     the velocity measured over ``HEADING_SMOOTH_S`` lags the facing) it decides.
@@ -614,14 +623,14 @@ def resolve_readings(scene: TrackScene, runs: list, path: np.ndarray,
     sc = scene
     poses = np.stack([r.pose for r in runs], 1)                          # (T, K, 47)
     T, K = poses.shape[:2]
-    new_runs, new_poses = [], []
+    new_runs, new_poses, new_edges = [], [], []
     for reading in other_readings(config, sc.camera):
         fitted = track3d.normalise_pose(reading(poses.reshape(T * K, -1))).reshape(T, K, -1)
         if config.mirror_refine_iter > 0 and config.refine_iter > 0:   # fitted as the others
             fitted = refine_poses(fitted, sc.camera, sc.feats, sc.person, chamfer_config,
                                   config, sc.jobs, sc.progress, sc.stance,
                                   config.mirror_refine_iter)
-        fitted_ll = loglik.frames(fitted)                                # (T, K)
+        fitted_ll, fitted_edge = loglik.frames(fitted, edges=True)       # (T, K) each
         for k, r in enumerate(runs):
             shape = r.particles.shape                                    # (T, N, 47)
             particles = reading(r.particles.reshape(-1, shape[-1])).reshape(shape)
@@ -629,26 +638,15 @@ def resolve_readings(scene: TrackScene, runs: list, path: np.ndarray,
                                                 weights=r.weights,
                                                 log_likelihood=fitted_ll[:, k]))
         new_poses.append(fitted)
+        new_edges.append(fitted_edge)
     runs = runs + new_runs
     poses = np.concatenate([poses] + new_poses, 1)                       # (T, BK, 47)
     ll = np.stack([r.log_likelihood for r in runs], 1)
-    if config.reading_edge_weight > 0:
-        ll = ll - config.reading_edge_weight * outline_edge_costs(sc, poses, chamfer_config)
+    ll = ll - config.reading_edge_weight * np.concatenate([edge] + new_edges, 1)
     prior = track3d.track_heading_prior(sc.heading, poses, poses[np.arange(T), path, :3],
                                         sc.camera.centre, sc.fps, config.heading_depth_noise)
     return runs, track3d.combine_runs(poses, ll + (prior + sc.label_prior(poses)),
                                       config.motion_m_per_s / sc.fps)
-
-
-def outline_edge_costs(scene: TrackScene, poses: np.ndarray, chamfer_config) -> np.ndarray:
-    """D_edge (T, K): each candidate's visible outline points' mean distance (px) to its
-    frame's image edges (:func:`stages.chamfer.edge_term`, occluded points left out), for
-    candidates (T, K, 47); 0 at frames without a person."""
-    out = np.zeros(poses.shape[:2])
-    for t in np.flatnonzero(scene.person):
-        out[t] = chamfer.chamfer_costs(poses[t], scene.camera, scene.feats[t],
-                                       chamfer_config)["edge"]
-    return out
 
 
 def chosen_smoothed(smoothed: np.ndarray, path: np.ndarray, camera,

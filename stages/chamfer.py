@@ -788,4 +788,10 @@ def log_likelihood(Y: np.ndarray, camera: Camera, feats: ChamferFeatures,
                    config: ChamferConfig = ChamferConfig(),
                    points: np.ndarray | None = None) -> np.ndarray:
     """log phi(I | Y) = -(w_s D_sil + w_c D_cov + w_e D_edge) / sigma, shape (N,)."""
-    return -weighted_cost(Y, camera, feats, config, points) / config.sigma_px
+    return costs_log_likelihood(chamfer_costs(Y, camera, feats, config, points), config)
+
+
+def costs_log_likelihood(costs: dict[str, np.ndarray], config: ChamferConfig) -> np.ndarray:
+    """:func:`log_likelihood` (N,) from the terms of :func:`chamfer_costs` (for callers
+    that want a term, say D_edge, of the same pass too)."""
+    return -weigh_costs(costs, config) / config.sigma_px

@@ -745,7 +745,7 @@ def test_the_outline_edges_tell_a_pose_from_its_depth_mirror():
     # a pose and its depth mirror project alike but draw their limbs in the opposite
     # depth order: the true pose's visible outline lies on the frame's edges, the
     # mirror's less so (a frame without a person costs 0)
-    from monopose_cli.track_job import TrackScene, outline_edge_costs
+    from monopose_cli.track_job import TrackScene
     T = 8
     clip, cam, feats = rendered_features("walker/turn_left1", slice(0, T), list(range(T)))
     truth = clip.Y[:T]
@@ -753,7 +753,8 @@ def test_the_outline_edges_tell_a_pose_from_its_depth_mirror():
     person = np.ones(T, bool)
     person[5] = False
     scene = TrackScene(cam, feats, person, None, None, clip.fps, 1, False)
-    costs = outline_edge_costs(scene, np.stack([truth, mirror], 1), chamfer.ChamferConfig())
+    costs = scene.likelihood(chamfer.ChamferConfig()).frames(np.stack([truth, mirror], 1),
+                                                             edges=True)[1]
     assert np.all(costs[5] == 0)
     ok = person
     assert np.all(costs[ok, 0] + 0.3 < costs[ok, 1])
