@@ -339,33 +339,78 @@ def outline_visibility(points: np.ndarray, ends: np.ndarray, radii: np.ndarray,
     ndarray of shape (N, P * K), bool
     """
     P = ends.shape[1]
-    owner = np.repeat(np.arange(P), points.shape[1] // P)                  # (PK,)
-    return ~occluded(points, depth[:, owner], ends, radii, depth, owner, margin_m)
+    K = points.shape[1] // P
+    owner = np.repeat(np.arange(P), K)                                     # (PK,)
+    return ~occluded(points, depth[:, owner], ends, radii, depth, owner, margin_m, K)
 
 
 def occluded(points: np.ndarray, owner_depth: np.ndarray, ends: np.ndarray,
              radii: np.ndarray, depth: np.ndarray, own: np.ndarray | None = None,
-             margin_m: float = OCCLUSION_MARGIN_M) -> np.ndarray:
+             margin_m: float = OCCLUSION_MARGIN_M, group: int | None = None
+             ) -> np.ndarray:
     """Whether outline points fall inside a part nearer to the camera than their own.
 
     Parameters
     ----------
-    points : ndarray of shape (N, Q, 2)
+    points : ndarray of shape (N or 1, Q, 2)
     owner_depth : ndarray of shape (N or 1, Q)
         Camera depth of each point's own part.
-    ends, radii, depth : the candidate occluders, (N, p, 2, 2), (N, p, 2) and (N, p)
+    ends, radii, depth : the candidate occluders, (N or 1, p, 2, 2), (N or 1, p, 2)
+        and (N or 1, p)
     own : ndarray of shape (Q,), optional
         Each point's own part among those p (never its occluder).
+    group : int, optional
+        The points come in runs of this many from one part (one owner and one owner
+        depth per run, as a part's outline points): only the (run, occluder) pairs
+        whose bounding boxes overlap are measured (:func:`_occluded_runs`; the same
+        answer, a fraction of the work).
 
     Returns
     -------
     ndarray of shape (N, Q), bool
     """
+    if group:
+        return _occluded_runs(points, owner_depth, ends, radii, depth, own, margin_m, group)
     inside = segment_distance(points, ends, radii) < -0.5                  # (N, Q, p)
     nearer = depth[:, None, :] < owner_depth[..., None] - margin_m         # (N, Q, p)
     if own is not None:
         nearer[:, np.arange(len(own)), own] = False
     return np.any(inside & nearer, axis=-1)
+
+
+def _occluded_runs(points: np.ndarray, owner_depth: np.ndarray, ends: np.ndarray,
+                   radii: np.ndarray, depth: np.ndarray, own: np.ndarray | None,
+                   margin_m: float, group: int) -> np.ndarray:
+    """:func:`occluded` for points in runs of ``group`` from one part each, measuring
+    only the (pose, run, occluder) triples that can hide a point: the occluder nearer
+    than the run's part, not its own, and its trapezoid's bounding box (the axis's,
+    grown by the larger radius: a point inside is within r(t) - 0.5 px of the axis)
+    overlapping the run's points' box. Shapes as for :func:`occluded`; (N, Q) bool."""
+    N = max(points.shape[0], ends.shape[0], owner_depth.shape[0], depth.shape[0])
+    Q, p = points.shape[1], ends.shape[1]
+    G = Q // group
+    pts = np.broadcast_to(points, (N, Q, 2)).reshape(N, G, group, 2)
+    run_depth = np.broadcast_to(owner_depth, (N, Q)).reshape(N, G, group)[:, :, 0]
+    ends, radii = np.broadcast_to(ends, (N, p, 2, 2)), np.broadcast_to(radii, (N, p, 2))
+    # the boxes x and y apart (numpy reduces slowly over short axes); NaN meets nothing
+    grow = np.maximum(radii[..., 0], radii[..., 1])[:, None]               # (N, 1, p)
+    meet = np.broadcast_to(depth, (N, p))[:, None, :] < run_depth[..., None] - margin_m
+    for c in (0, 1):
+        a, b = ends[:, None, :, 0, c], ends[:, None, :, 1, c]              # (N, 1, p)
+        run = pts[..., c]                                                  # (N, G, group)
+        meet &= run.min(axis=-1)[..., None] <= np.maximum(a, b) + grow     # (N, G, p)
+        meet &= run.max(axis=-1)[..., None] >= np.minimum(a, b) - grow
+    if own is not None:
+        meet[:, np.arange(G), np.asarray(own)[::group]] = False
+    n, g, j = np.nonzero(meet)                          # sorted by (n, g): runs contiguous
+    hidden = np.zeros((N * G, group), bool)
+    if len(n):
+        inside = segment_distance(pts[n, g], ends[n, j][:, None],
+                                  radii[n, j][:, None])[..., 0] < -0.5     # (L, group)
+        run = n * G + g
+        first = np.flatnonzero(np.r_[True, run[1:] != run[:-1]])
+        hidden[run[first]] = np.logical_or.reduceat(inside, first, axis=0)
+    return hidden.reshape(N, Q)
 
 
 def _bilinear_corners(image: np.ndarray, pts: np.ndarray, origin: np.ndarray | None = None):

@@ -75,11 +75,12 @@ def changed_parts_costs(Y: np.ndarray, changed, camera: Camera, feats: ChamferFe
     owner_u = np.repeat(np.arange(len(U)), n_out)
     out_u32, depth_u = out_u.astype(np.float32), depth[:1, U]
     hidden_u = occluded(out_u32, depth_u[:, owner_u], e32[:1, U], r32[:1, U], depth_u,
-                        owner_u) | occluded(out_u32, depth_u[:, owner_u], e32[:, C],
-                                            r32[:, C], depth[:, C])              # (N, Qu)
+                        owner_u, group=n_out) | occluded(
+        out_u32, depth_u[:, owner_u], e32[:, C], r32[:, C], depth[:, C],
+        group=n_out)                                                             # (N, Qu)
     owner_c = C[np.repeat(np.arange(len(C)), n_out)]
     hidden_c = occluded(out_c.astype(np.float32), depth[:, owner_c], e32, r32, depth,
-                        owner_c)                                                 # (N, Qc)
+                        owner_c, group=n_out)                                    # (N, Qc)
     num = (read(feats.edge_dist, out_u) * ~hidden_u).sum(1) + \
         (read(feats.edge_dist, out_c) * ~hidden_c).sum(1)
     edge = num / np.maximum((~hidden_u).sum(1) + (~hidden_c).sum(1), 1)

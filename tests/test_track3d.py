@@ -156,6 +156,33 @@ def test_occluded_outline_points_are_left_out():
     np.testing.assert_array_equal(vis[40:], ~((bar[:, 0] > 80.5) & (bar[:, 0] < 119.5)))
 
 
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+def test_occlusion_by_runs_equals_every_point_against_every_part(dtype):
+    # the pruned pairs (bounding boxes, depth order) against all points x all parts:
+    # random bodies of 15 trapezoids, some with a NaN part, some points on a box's edge
+    rng = np.random.default_rng(3)
+    N, P, K = 40, 15, 12
+    ends = rng.uniform(0, 200, (N, P, 2, 2))
+    radii = rng.uniform(1, 25, (N, P, 2))
+    depth = rng.uniform(3, 6, (N, P))
+    ends[3, 4] = np.nan
+    pts = chamfer.part_points(ends, radii, K // 2, np.array([-1.0, 1.0])).reshape(N, -1, 2)
+    pts[5, 7] = ends[5, 2, 0] + [radii[5, 2].max(), 0.0]
+    pts, ends, radii = (a.astype(dtype) for a in (pts, ends, radii))
+    owner = np.repeat(np.arange(P), K)
+    full = chamfer.occluded(pts, depth[:, owner], ends, radii, depth, owner)
+    runs = chamfer.occluded(pts, depth[:, owner], ends, radii, depth, owner, group=K)
+    assert 0.05 < full.mean() < 0.6              # a real mix of hidden and seen points
+    np.testing.assert_array_equal(runs, full)
+    # one pose's runs against many poses' occluders (broadcast), no own part
+    sub = np.arange(5) + 2
+    full = chamfer.occluded(pts[:1, :12 * 5], depth[:1, owner[:60]], ends[:, sub],
+                            radii[:, sub], depth[:, sub])
+    runs = chamfer.occluded(pts[:1, :12 * 5], depth[:1, owner[:60]], ends[:, sub],
+                            radii[:, sub], depth[:, sub], group=K)
+    np.testing.assert_array_equal(runs, full)
+
+
 def test_temporal_mixture_density_and_samples():
     std = np.array([0.1, 0.2])
     k = track3d.TemporalGaussian(std, outlier_weight=0.25, outlier_scale=10.0)
@@ -191,6 +218,7 @@ def test_stance_prior_of_a_lifted_and_a_shifted_pose():
     only_balance = track3d.Stance(height=low, ground_sigma=0.0, balance=0.2)
     np.testing.assert_allclose(track3d.stance_residuals(up, only_balance), [offset / 0.2],
                                atol=1e-9)
+
 
 
 def test_chamfer_jacobian_by_the_parts_equals_forward_differences(rendered):
