@@ -414,7 +414,8 @@ def run_track(run_dir: Path, model_path: Path, config: track3d.TrackConfig,
     if config.ground_sigma_m > 0 or config.balance_m > 0:
         predictor, _ = artifacts.load_predictor(model_path)
         stance = track3d.Stance(predictor.ground_height, config.ground_sigma_m,
-                                config.balance_m)
+                                config.balance_m, config.ground_air_weight,
+                                config.ground_air_sigma_m)
 
     person = read_person(run_dir, len(expected))
     proposals, temporal = track3d.chain_potentials(samples, expected, rates, fps, config)

@@ -28,6 +28,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 from scipy.ndimage import gaussian_filter1d
+from scipy.special import log_ndtr
 
 from . import nbp, nbp2d
 from .body import quaternion as quat
@@ -50,6 +51,11 @@ class TrackConfig:
     # height within ground_sigma_m, the pelvis over the ankles' midpoint within balance_m
     ground_sigma_m: float = 0.02    # (0: off)
     balance_m: float = 0.15         # (0: off; train clips: rms 0.07 walking, 0.14 dancing)
+    # ... and the lower ankle off the ground (a jump, an aerial) with this probability,
+    # then above its standing height by a half-normal of std ground_air_sigma_m (0: the
+    # feet always on the ground; dancing.toml sets both from its train clips)
+    ground_air_weight: float = 0.0
+    ground_air_sigma_m: float = 0.3
     restarts: int = 8               # independent runs, combined by combine_runs
     moe_candidate: bool = True      # the per-frame MoE expected pose, fitted, joins them
     motion_m_per_s: float = 12.0    # combine_runs' tolerance of a marker's jump between
@@ -227,11 +233,45 @@ class Stance:
     """How a person stands on the world ground plane y = 0 (FORMATS.md), learned from
     the train clips: the lower ankle at ``height`` (m) give or take ``ground_sigma``,
     the pelvis above the ankles' midpoint up to a horizontal offset of ``balance``
-    (m, rms). A term whose sigma is 0 is left out."""
+    (m, rms). A term whose sigma is 0 is left out. With ``air_weight`` > 0 the lower
+    ankle is off the ground with that probability, above ``height`` by a half-normal of
+    std ``air_sigma`` (m): :func:`ground_residual`."""
 
     height: float
     ground_sigma: float
     balance: float
+    air_weight: float = 0.0
+    air_sigma: float = 0.3
+
+
+def ground_residual(h: np.ndarray, stance: Stance) -> np.ndarray:
+    """The whitened residual r (N,) of the lower ankle's heights h (N,) (m), with
+    -r^2 / 2 = log p(h) up to a constant.
+
+    On the ground only (``air_weight`` 0): r = (h - h0) / sigma_g. With the person off
+    the ground with probability w, a height a >= 0 above it half-normal of std sigma_a
+    and seen, like the standing height, within sigma_g:
+
+        p(h) = (1 - w) N(h; h0, sigma_g) + w (2 / s) phi(u) Phi(alpha u),
+        u = (h - h0) / s,  s^2 = sigma_a^2 + sigma_g^2,  alpha = sigma_a / sigma_g
+
+    (the air term is the skew-normal law of a + noise, smooth in h), and
+    r = sqrt(2 (log p_max - log p(h))) with p_max = (1 - w) phi(0) / sigma_g +
+    2 w phi(0) / s, which bounds p from above (r is real and smooth; near h0 it grows
+    like |h - h0| / sigma_g, far above like (h - h0) / s, so an airborne pose pays about
+    -log w + log(s / sigma_g) rather than a ground term that pulls its feet to the floor).
+    """
+    z = (h - stance.height) / stance.ground_sigma
+    w = stance.air_weight
+    if w <= 0:
+        return z
+    s = np.hypot(stance.air_sigma, stance.ground_sigma)
+    u = (h - stance.height) / s
+    log_ground = np.log1p(-w) - np.log(stance.ground_sigma) - 0.5 * z * z
+    log_air = (np.log(2 * w) - np.log(s) - 0.5 * u * u
+               + log_ndtr(stance.air_sigma / stance.ground_sigma * u))
+    log_max = np.logaddexp(np.log1p(-w) - np.log(stance.ground_sigma), np.log(2 * w / s))
+    return np.sqrt(np.maximum(2 * (log_max - np.logaddexp(log_ground, log_air)), 0.0))
 
 
 def stance_residuals(Y: np.ndarray, stance: Stance, points: np.ndarray | None = None
@@ -240,6 +280,8 @@ def stance_residuals(Y: np.ndarray, stance: Stance, points: np.ndarray | None = 
 
         r = [(h_low - h) / sigma_g, (pelvis - ankle midpoint)_{x,z} / sigma_b]
 
+    (the first as :func:`ground_residual`, which allows for the feet off the ground).
+
     A monocular silhouette hardly fixes the depth along the viewing ray; through the
     calibrated camera the ground contact and the balance over the feet do. ``points``:
     Y's forward-kinematics points (N, 16, 3), if at hand.
@@ -247,7 +289,7 @@ def stance_residuals(Y: np.ndarray, stance: Stance, points: np.ndarray | None = 
     pts = forward_kinematics(Y).points if points is None else points
     r = []
     if stance.ground_sigma > 0:
-        r.append(((lowest_ankle(pts) - stance.height) / stance.ground_sigma)[:, None])
+        r.append(ground_residual(lowest_ankle(pts), stance)[:, None])
     if stance.balance > 0:
         ankles = pts[:, [MARKER_INDEX["left_ankle"], MARKER_INDEX["right_ankle"]]]
         r.append((pts[:, 0] - ankles.mean(axis=1))[:, [0, 2]] / stance.balance)

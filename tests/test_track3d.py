@@ -221,6 +221,40 @@ def test_stance_prior_of_a_lifted_and_a_shifted_pose():
 
 
 
+def test_the_ground_residual_off_the_ground_is_the_mixtures_log_density():
+    # -r^2 / 2 against the mixture's log density written out with scipy.stats: equal up
+    # to one constant over heights from below the floor to 1.5 m above it, a density
+    # that integrates to 1, and air_weight 0 is the plain Gaussian's residual
+    from scipy.stats import norm
+    h0, sg, w, sa = 0.065, 0.02, 0.15, 0.37
+    stance = track3d.Stance(height=h0, ground_sigma=sg, balance=0.0, air_weight=w,
+                            air_sigma=sa)
+    h = np.linspace(-0.2, 1.5, 3401)
+    s = np.hypot(sa, sg)
+    p = ((1 - w) * norm.pdf(h, h0, sg)
+         + w * 2 / s * norm.pdf((h - h0) / s) * norm.cdf(sa / sg * (h - h0) / s))
+    r = track3d.ground_residual(h, stance)
+    gap = -0.5 * r ** 2 - np.log(p)
+    assert np.all(np.isfinite(r)) and np.ptp(gap) < 1e-9
+    assert abs(np.trapezoid(p, h) - 1) < 1e-3
+    # the feet 1 m up cost a few nats, not the ground term's 1250
+    assert 0.5 * r[np.searchsorted(h, h0 + 1.0)] ** 2 < 10
+    on_ground = track3d.Stance(height=h0, ground_sigma=sg, balance=0.0)
+    np.testing.assert_allclose(track3d.ground_residual(h, on_ground), (h - h0) / sg)
+
+
+@pytest.mark.parametrize("line, message", [
+    ("ground_air_weight = 1.0", "'track.ground_air_weight' must be in [0, 1)"),
+    ("ground_air_sigma_m = 0.0", "'track.ground_air_sigma_m' must be > 0"),
+])
+def test_the_air_terms_settings_are_checked(tmp_path, line, message):
+    from monopose_cli.config import load_config
+    from monopose_cli.errors import ConfigError
+    (tmp_path / "c.toml").write_text(f'action = "dancing"\n[track]\n{line}\n')
+    with pytest.raises(ConfigError) as caught:
+        load_config(None, tmp_path / "c.toml")
+    assert message in str(caught.value)
+
 def test_chamfer_jacobian_by_the_parts_equals_forward_differences(rendered):
     # the chain rule through the projected parts against plain forward differences of
     # the residuals in every tangent direction, at the true pose and perturbed ones
