@@ -385,9 +385,13 @@ def _occluded_runs(points: np.ndarray, owner_depth: np.ndarray, ends: np.ndarray
     only the (pose, run, occluder) triples that can hide a point: the occluder nearer
     than the run's part, not its own, and its trapezoid's bounding box (the axis's,
     grown by the larger radius: a point inside is within r(t) - 0.5 px of the axis)
-    overlapping the run's points' box. Shapes as for :func:`occluded`; (N, Q) bool."""
-    N = max(points.shape[0], ends.shape[0], owner_depth.shape[0], depth.shape[0])
+    overlapping the run's points' box (of its finite points: a NaN point is inside
+    nothing, as in :func:`occluded`). Shapes as for :func:`occluded`; (N, Q) bool."""
+    N = np.broadcast_shapes(points.shape[:1], ends.shape[:1], owner_depth.shape[:1],
+                            depth.shape[:1])[0]
     Q, p = points.shape[1], ends.shape[1]
+    if Q % group:
+        raise ValueError(f"{Q} points do not come in runs of {group}")
     G = Q // group
     pts = np.broadcast_to(points, (N, Q, 2)).reshape(N, G, group, 2)
     run_depth = np.broadcast_to(owner_depth, (N, Q)).reshape(N, G, group)[:, :, 0]
@@ -398,8 +402,8 @@ def _occluded_runs(points: np.ndarray, owner_depth: np.ndarray, ends: np.ndarray
     for c in (0, 1):
         a, b = ends[:, None, :, 0, c], ends[:, None, :, 1, c]              # (N, 1, p)
         run = pts[..., c]                                                  # (N, G, group)
-        meet &= run.min(axis=-1)[..., None] <= np.maximum(a, b) + grow     # (N, G, p)
-        meet &= run.max(axis=-1)[..., None] >= np.minimum(a, b) - grow
+        meet &= np.fmin.reduce(run, axis=-1)[..., None] <= np.maximum(a, b) + grow
+        meet &= np.fmax.reduce(run, axis=-1)[..., None] >= np.minimum(a, b) - grow
     if own is not None:
         meet[:, np.arange(G), np.asarray(own)[::group]] = False
     n, g, j = np.nonzero(meet)                          # sorted by (n, g): runs contiguous

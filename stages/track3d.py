@@ -52,7 +52,7 @@ class TrackConfig:
     ground_sigma_m: float = 0.02    # (0: off)
     balance_m: float = 0.15         # (0: off; train clips: rms 0.07 walking, 0.14 dancing)
     # ... and the lower ankle off the ground (a jump, an aerial) with this probability,
-    # then above its standing height by a half-normal of std ground_air_sigma_m (0: the
+    # then above its standing height by a half-normal of scale (rms) ground_air_sigma_m (0: the
     # feet always on the ground; dancing.toml sets both from its train clips)
     ground_air_weight: float = 0.0
     ground_air_sigma_m: float = 0.3
@@ -235,7 +235,7 @@ class Stance:
     the pelvis above the ankles' midpoint up to a horizontal offset of ``balance``
     (m, rms). A term whose sigma is 0 is left out. With ``air_weight`` > 0 the lower
     ankle is off the ground with that probability, above ``height`` by a half-normal of
-    std ``air_sigma`` (m): :func:`ground_residual`."""
+    scale (rms) ``air_sigma`` (m): :func:`ground_residual`."""
 
     height: float
     ground_sigma: float
@@ -249,7 +249,8 @@ def ground_residual(h: np.ndarray, stance: Stance) -> np.ndarray:
     -r^2 / 2 = log p(h) up to a constant.
 
     On the ground only (``air_weight`` 0): r = (h - h0) / sigma_g. With the person off
-    the ground with probability w, a height a >= 0 above it half-normal of std sigma_a
+    the ground with probability w, a height a >= 0 above it half-normal of scale (rms)
+    sigma_a
     and seen, like the standing height, within sigma_g:
 
         p(h) = (1 - w) N(h; h0, sigma_g) + w (2 / s) phi(u) Phi(alpha u),
@@ -257,9 +258,13 @@ def ground_residual(h: np.ndarray, stance: Stance) -> np.ndarray:
 
     (the air term is the skew-normal law of a + noise, smooth in h), and
     r = sqrt(2 (log p_max - log p(h))) with p_max = (1 - w) phi(0) / sigma_g +
-    2 w phi(0) / s, which bounds p from above (r is real and smooth; near h0 it grows
-    like |h - h0| / sigma_g, far above like (h - h0) / s, so an airborne pose pays about
-    -log w + log(s / sigma_g) rather than a ground term that pulls its feet to the floor).
+    2 w phi(0) / s, which bounds p from above (r is real and smooth; far above the
+    ground it grows like (h - h0) / s, so an airborne pose pays about
+    -log 2w + log(s / sigma_g) + u^2 / 2, ~10 nats 1 m up at the dancing settings, rather
+    than a ground term that pulls its feet to the floor). r has no sign and is not 0 at
+    its minimum (r_min ~ 0.05 at the dancing settings), so dr/dh is 0 there: a
+    least-squares fit (:func:`stages.fit2d.refine`) weighs the term little within about a
+    millimetre of the mode and may stop there, a sub-millimetre effect.
     """
     z = (h - stance.height) / stance.ground_sigma
     w = stance.air_weight

@@ -181,6 +181,14 @@ def test_occlusion_by_runs_equals_every_point_against_every_part(dtype):
     runs = chamfer.occluded(pts[:1, :12 * 5], depth[:1, owner[:60]], ends[:, sub],
                             radii[:, sub], depth[:, sub], group=K)
     np.testing.assert_array_equal(runs, full)
+    # a run with a NaN point: the others are still measured (a bar of radius 20 at depth
+    # 3 hides the three points on its axis, 0.6 px inside its side too)
+    bar_ends, bar_radii = np.array([[[[0.0, 0.0], [100.0, 0.0]]]]), np.full((1, 1, 2), 20.0)
+    run = np.array([[[50.0, 0.0], [60.0, 19.4], [70.0, 0.0], [np.nan, 0.0]]])
+    for group in (None, 4):
+        hidden = chamfer.occluded(run, np.full((1, 4), 5.0), bar_ends, bar_radii,
+                                  np.array([[3.0]]), group=group)
+        np.testing.assert_array_equal(hidden, [[True, True, True, False]])
 
 
 def test_temporal_mixture_density_and_samples():
