@@ -251,6 +251,36 @@ def test_the_ground_residual_off_the_ground_is_the_mixtures_log_density():
     np.testing.assert_allclose(track3d.ground_residual(h, on_ground), (h - h0) / sg)
 
 
+
+def test_a_jumps_apex_stays_in_the_air_with_the_air_term():
+    # the jump clip's highest frame, the lower ankle 0.29 m above its standing height,
+    # fitted to its render from the true pose: the ground term alone pulls the feet down
+    # by sliding the body ~0.3 m away along the viewing ray; the air term keeps it
+    from conftest import rendered_features
+    from stages import fit2d
+    from stages.body.skeleton import forward_kinematics, lowest_ankle
+    clip = mocap.read_clip(mocap.clip_path("humanoid3d_jump"))
+    heights = lowest_ankle(forward_kinematics(clip.Y).points)
+    h0, t = float(np.median(heights)), int(np.argmax(heights))
+    assert heights[t] - h0 > 0.25
+    clip, cam, (cf,) = rendered_features("humanoid3d_jump", slice(t - 6, t + 6), [6],
+                                         seeds=[0])
+    Y = clip.Y[t]
+    ray = (Y[:3] - cam.centre) / np.linalg.norm(Y[:3] - cam.centre)
+
+    def fitted(stance):
+        prior = lambda A, points=None: track3d.stance_residuals(A, stance, points)
+        Y1 = fit2d.refine_to_image(Y[None], cam, cf, chamfer.ChamferConfig(), 1.0, 10,
+                                   fit2d.prior_sigmas(1.0), prior_residuals=prior)[0]
+        err = np.linalg.norm(forward_kinematics(Y1[None]).markers
+                             - forward_kinematics(Y[None]).markers, axis=-1).mean()
+        return (Y1[:3] - Y[:3]) @ ray, err
+
+    shift, err = fitted(track3d.Stance(h0, 0.02, 0.0))
+    assert shift > 0.15 and err > 0.15, (shift, err)
+    shift, err = fitted(track3d.Stance(h0, 0.02, 0.0, air_weight=0.02, air_sigma=0.37))
+    assert abs(shift) < 0.06 and err < 0.06, (shift, err)
+
 @pytest.mark.parametrize("line, message", [
     ("ground_air_weight = 1.0", "'track.ground_air_weight' must be in [0, 1)"),
     ("ground_air_sigma_m = 0.0", "'track.ground_air_sigma_m' must be > 0"),
