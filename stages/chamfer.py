@@ -346,9 +346,16 @@ def outline_visibility(points: np.ndarray, ends: np.ndarray, radii: np.ndarray,
 
 def occluded(points: np.ndarray, owner_depth: np.ndarray, ends: np.ndarray,
              radii: np.ndarray, depth: np.ndarray, own: np.ndarray | None = None,
-             margin_m: float = OCCLUSION_MARGIN_M, group: int | None = None
-             ) -> np.ndarray:
+             margin_m: float = OCCLUSION_MARGIN_M, group: int = 1) -> np.ndarray:
     """Whether outline points fall inside a part nearer to the camera than their own.
+
+    The points come in runs of ``group`` from one part each (one owner and one owner
+    depth per run, as a part's outline points), and only the (pose, run, occluder)
+    triples that can hide a point are measured: the occluder nearer than the run's
+    part, not its own, and its trapezoid's bounding box (the axis's, grown by the larger
+    radius: a point inside is within r(t) - 0.5 px of the axis) overlapping the run's
+    points' box (of its finite points: a NaN point is inside nothing). The answer is
+    that of every point against every occluder, for a fraction of the work.
 
     Parameters
     ----------
@@ -359,34 +366,13 @@ def occluded(points: np.ndarray, owner_depth: np.ndarray, ends: np.ndarray,
         and (N or 1, p)
     own : ndarray of shape (Q,), optional
         Each point's own part among those p (never its occluder).
-    group : int, optional
-        The points come in runs of this many from one part (one owner and one owner
-        depth per run, as a part's outline points): only the (run, occluder) pairs
-        whose bounding boxes overlap are measured (:func:`_occluded_runs`; the same
-        answer, a fraction of the work).
+    group : int
+        The length of the points' runs (Q a multiple of it).
 
     Returns
     -------
     ndarray of shape (N, Q), bool
     """
-    if group:
-        return _occluded_runs(points, owner_depth, ends, radii, depth, own, margin_m, group)
-    inside = segment_distance(points, ends, radii) < -0.5                  # (N, Q, p)
-    nearer = depth[:, None, :] < owner_depth[..., None] - margin_m         # (N, Q, p)
-    if own is not None:
-        nearer[:, np.arange(len(own)), own] = False
-    return np.any(inside & nearer, axis=-1)
-
-
-def _occluded_runs(points: np.ndarray, owner_depth: np.ndarray, ends: np.ndarray,
-                   radii: np.ndarray, depth: np.ndarray, own: np.ndarray | None,
-                   margin_m: float, group: int) -> np.ndarray:
-    """:func:`occluded` for points in runs of ``group`` from one part each, measuring
-    only the (pose, run, occluder) triples that can hide a point: the occluder nearer
-    than the run's part, not its own, and its trapezoid's bounding box (the axis's,
-    grown by the larger radius: a point inside is within r(t) - 0.5 px of the axis)
-    overlapping the run's points' box (of its finite points: a NaN point is inside
-    nothing, as in :func:`occluded`). Shapes as for :func:`occluded`; (N, Q) bool."""
     N = np.broadcast_shapes(points.shape[:1], ends.shape[:1], owner_depth.shape[:1],
                             depth.shape[:1])[0]
     Q, p = points.shape[1], ends.shape[1]

@@ -52,8 +52,9 @@ class TrackConfig:
     ground_sigma_m: float = 0.02    # (0: off)
     balance_m: float = 0.15         # (0: off; train clips: rms 0.07 walking, 0.14 dancing)
     # ... and the lower ankle off the ground (a jump, an aerial) with this probability,
-    # then above its standing height by a half-normal of scale (rms) ground_air_sigma_m (0: the
-    # feet always on the ground; dancing.toml sets both from its train clips)
+    # then above its standing height by a half-normal of scale (rms) ground_air_sigma_m
+    # (0: the feet always on the ground, as both action configs keep them: dancing.toml
+    # gives the evidence)
     ground_air_weight: float = 0.0
     ground_air_sigma_m: float = 0.3
     restarts: int = 8               # independent runs, combined by combine_runs

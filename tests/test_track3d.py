@@ -1,5 +1,7 @@
 """3D tracking: forward-backward NBP against the Kalman smoother, the Chamfer likelihood
 on a rendered frame, the temporal model."""
+from functools import partial
+
 import numpy as np
 import pytest
 from scipy.spatial.transform import Rotation
@@ -156,6 +158,16 @@ def test_occluded_outline_points_are_left_out():
     np.testing.assert_array_equal(vis[40:], ~((bar[:, 0] > 80.5) & (bar[:, 0] < 119.5)))
 
 
+def all_pairs_occluded(points, owner_depth, ends, radii, depth, own=None,
+                       margin_m=chamfer.OCCLUSION_MARGIN_M):
+    """The naive reference of chamfer.occluded: every point against every occluder."""
+    inside = chamfer.segment_distance(points, ends, radii) < -0.5          # (N, Q, p)
+    nearer = depth[:, None, :] < owner_depth[..., None] - margin_m         # (N, Q, p)
+    if own is not None:
+        nearer[:, np.arange(len(own)), own] = False
+    return np.any(inside & nearer, axis=-1)
+
+
 @pytest.mark.parametrize("dtype", [np.float64, np.float32])
 def test_occlusion_by_runs_equals_every_point_against_every_part(dtype):
     # the pruned pairs (bounding boxes, depth order) against all points x all parts:
@@ -170,14 +182,14 @@ def test_occlusion_by_runs_equals_every_point_against_every_part(dtype):
     pts[5, 7] = ends[5, 2, 0] + [radii[5, 2].max(), 0.0]
     pts, ends, radii = (a.astype(dtype) for a in (pts, ends, radii))
     owner = np.repeat(np.arange(P), K)
-    full = chamfer.occluded(pts, depth[:, owner], ends, radii, depth, owner)
+    full = all_pairs_occluded(pts, depth[:, owner], ends, radii, depth, owner)
     runs = chamfer.occluded(pts, depth[:, owner], ends, radii, depth, owner, group=K)
     assert 0.05 < full.mean() < 0.6              # a real mix of hidden and seen points
     np.testing.assert_array_equal(runs, full)
     # one pose's runs against many poses' occluders (broadcast), no own part
     sub = np.arange(5) + 2
-    full = chamfer.occluded(pts[:1, :12 * 5], depth[:1, owner[:60]], ends[:, sub],
-                            radii[:, sub], depth[:, sub])
+    full = all_pairs_occluded(pts[:1, :12 * 5], depth[:1, owner[:60]], ends[:, sub],
+                              radii[:, sub], depth[:, sub])
     runs = chamfer.occluded(pts[:1, :12 * 5], depth[:1, owner[:60]], ends[:, sub],
                             radii[:, sub], depth[:, sub], group=K)
     np.testing.assert_array_equal(runs, full)
@@ -185,9 +197,8 @@ def test_occlusion_by_runs_equals_every_point_against_every_part(dtype):
     # 3 hides the three points on its axis, 0.6 px inside its side too)
     bar_ends, bar_radii = np.array([[[[0.0, 0.0], [100.0, 0.0]]]]), np.full((1, 1, 2), 20.0)
     run = np.array([[[50.0, 0.0], [60.0, 19.4], [70.0, 0.0], [np.nan, 0.0]]])
-    for group in (None, 4):
-        hidden = chamfer.occluded(run, np.full((1, 4), 5.0), bar_ends, bar_radii,
-                                  np.array([[3.0]]), group=group)
+    for occluded in (all_pairs_occluded, partial(chamfer.occluded, group=4)):
+        hidden = occluded(run, np.full((1, 4), 5.0), bar_ends, bar_radii, np.array([[3.0]]))
         np.testing.assert_array_equal(hidden, [[True, True, True, False]])
 
 
